@@ -1,0 +1,47 @@
+"""Driver registry: drivers are found by name through the entry-point group ``servostack.drivers``.
+
+An entry point names a callable (a ServoIO subclass or a factory) called as
+``factory(robot=<validated robot section>, **options)``.  The built-in ``sim`` and ``can`` drivers
+are registered exactly the way a third-party package registers its own.
+"""
+from __future__ import annotations
+
+from importlib import metadata
+from typing import Any, Callable
+
+from stack.errors import ConfigError, DriveError
+from stack.servoio import ServoIO
+
+GROUP = "servostack.drivers"
+
+
+def available() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=GROUP)}
+
+
+def load_factory(name: str) -> Callable[..., ServoIO]:
+    eps = available()
+    if name not in eps:
+        import difflib
+        near = difflib.get_close_matches(name, list(eps), n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        known = ", ".join(sorted(eps)) or "none - is servostack installed?"
+        raise ConfigError(f"no driver named {name!r}{hint}; installed drivers: {known}", "driver.name")
+    try:
+        return eps[name].load()
+    except Exception as exc:  # a broken third-party package must not give a traceback
+        raise DriveError(f"driver {name!r} could not be loaded: {type(exc).__name__}: {exc}") from None
+
+
+def create_driver(name: str, robot: dict, options: dict[str, Any]) -> ServoIO:
+    """Build the named driver for ``robot`` with its ``driver.options``."""
+    factory = load_factory(name)
+    try:
+        io = factory(robot=robot, **options)
+    except (ConfigError, DriveError):
+        raise
+    except TypeError as exc:
+        raise ConfigError(f"driver {name!r} rejected its options: {exc}", "driver.options") from None
+    if not isinstance(io, ServoIO):
+        raise DriveError(f"driver {name!r} returned {type(io).__name__}, not a ServoIO")
+    return io

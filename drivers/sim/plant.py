@@ -1,0 +1,176 @@
+"""The simulated AdeptOne XL joints 1-2: the full voltage-based model, eqs. (1)-(3).
+
+State per joint: angle θ, velocity θ̇ and motor torque τ.  Per control period the D/A voltage u is
+held (zero-order hold) and the model is integrated with ``substeps`` RK4 steps:
+
+    amplifier dead band:  v = m_r (u − b_r) above b_r, 0 inside, m_l (u − b_l) below b_l
+    electrical, eq. (3):  T_e τ̇ + τ = K (v − f_v θ̇)                 (T_e = L/R, K = a/R)
+    mechanical, eq. (1):  M(θ) θ̈ + H(θ, θ̇) θ̇ + b_v θ̇ + K D(θ̇) = τ    (g = 0: horizontal SCARA)
+
+    M = [[a1 + 2 a3 cos θ2, a2 + a3 cos θ2], [a2 + a3 cos θ2, a2]]
+    H θ̇ = [−a3 sin θ2 (2 θ̇1 θ̇2 + θ̇2²),  a3 sin θ2 θ̇1²]
+    D(θ̇) = (d_c + d_s exp(−(θ̇/v_s)²)) tanh(θ̇/ε)     Coulomb + Stribeck, in volts as in eq. (3)
+
+The Coulomb/dead-zone term D of eq. (3) is applied as the torque K·D it causes at steady state,
+so it acts without the electrical lag.  With T_e → 0 the model reduces to the simplified
+eq. (22), L̄ θ̈ + h̄ = u with L̄ = M/K, which is what the learning law uses.
+The model is written for two joints (the SCARA's joints 1 and 2).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stack.jit import njit
+
+# parameter vector layout (per joint j: index base + j)
+P_A1, P_A2, P_A3 = 0, 1, 2
+P_K, P_FV, P_TE, P_DC, P_DS, P_VS, P_EPS, P_BV, P_BR, P_BL, P_MR, P_ML = (3 + 2 * i for i in range(12))
+N_PARAMS = 3 + 2 * 12
+
+
+def pack_params(robot: dict) -> np.ndarray:
+    """Flatten a validated ``robot`` config section into the kernel's parameter vector."""
+    if robot["joints"] != 2:
+        raise ValueError("the simulated AdeptOne plant models exactly 2 joints (robot.joints: 2)")
+    d, a, db = robot["dynamics"], robot["actuator"], robot["deadband"]
+    p = np.zeros(N_PARAMS)
+    p[P_A1], p[P_A2], p[P_A3] = d["a1_kgm2"], d["a2_kgm2"], d["a3_kgm2"]
+    for base, values in ((P_K, a["torque_per_volt_Nm_per_V"]), (P_FV, a["back_emf_V_s_per_rad"]),
+                         (P_TE, a["electrical_time_constant_s"]), (P_DC, a["coulomb_V"]),
+                         (P_DS, a["stribeck_V"]), (P_VS, a["stribeck_velocity_rad_s"]),
+                         (P_EPS, a["friction_smoothing_rad_s"]), (P_BV, a["viscous_Nms_per_rad"]),
+                         (P_BR, db["right_V"]), (P_BL, db["left_V"]), (P_MR, db["slope_right"]),
+                         (P_ML, db["slope_left"])):
+        p[base:base + 2] = values
+    return p
+
+
+@njit
+def dead_band(u: float, br: float, bl: float, mr: float, ml: float) -> float:
+    if u > br:
+        return mr * (u - br)
+    if u < bl:
+        return ml * (u - bl)
+    return 0.0
+
+
+@njit
+def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, dx: np.ndarray) -> None:
+    # x = [θ1, θ2, θ̇1, θ̇2, τ1, τ2]
+    c2 = math.cos(x[1])
+    s2 = math.sin(x[1])
+    a1, a2, a3 = p[P_A1], p[P_A2], p[P_A3]
+    m11 = a1 + 2.0 * a3 * c2
+    m12 = a2 + a3 * c2
+    m22 = a2
+    w1, w2 = x[2], x[3]
+    h1 = -a3 * s2 * (2.0 * w1 * w2 + w2 * w2)
+    h2 = a3 * s2 * w1 * w1
+    rhs = np.empty(2)
+    for j in range(2):
+        w = x[2 + j]
+        fric = (p[P_DC + j] + p[P_DS + j] * math.exp(-(w / p[P_VS + j]) ** 2)) * math.tanh(w / p[P_EPS + j])
+        rhs[j] = x[4 + j] - p[P_BV + j] * w - p[P_K + j] * fric
+        te = p[P_TE + j]
+        target = p[P_K + j] * (v[j] - p[P_FV + j] * w)
+        dx[4 + j] = (target - x[4 + j]) / te if te > 0.0 else 0.0
+    rhs[0] -= h1
+    rhs[1] -= h2
+    det = m11 * m22 - m12 * m12
+    dx[0] = w1
+    dx[1] = w2
+    dx[2] = (m22 * rhs[0] - m12 * rhs[1]) / det
+    dx[3] = (-m12 * rhs[0] + m11 * rhs[1]) / det
+
+
+@njit
+def step_plant(p: np.ndarray, u: np.ndarray, x: np.ndarray, period: float, substeps: int,
+               work: np.ndarray) -> None:
+    """Advance state ``x`` by one control period under the held voltage ``u`` (RK4 sub-steps)."""
+    v = np.empty(2)
+    for j in range(2):
+        v[j] = dead_band(u[j], p[P_BR + j], p[P_BL + j], p[P_MR + j], p[P_ML + j])
+    h = period / substeps
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    for _ in range(substeps):
+        _derivatives(p, v, x, k1)
+        for i in range(6):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        _derivatives(p, v, xt, k2)
+        for i in range(6):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        _derivatives(p, v, xt, k3)
+        for i in range(6):
+            xt[i] = x[i] + h * k3[i]
+        _derivatives(p, v, xt, k4)
+        for i in range(6):
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    # with T_e = 0 the torque follows the voltage at once (algebraic electrical equation)
+    for j in range(2):
+        if p[P_TE + j] <= 0.0:
+            x[4 + j] = p[P_K + j] * (v[j] - p[P_FV + j] * x[2 + j])
+
+
+@njit
+def encoder_counts(x: np.ndarray, counts_per_rad: np.ndarray, bits: int, noise: np.ndarray,
+                   out: np.ndarray) -> None:
+    """Quantize the angles into wrapping ``bits``-bit counters (unsigned, as a counter chip holds them)."""
+    for j in range(out.shape[0]):
+        c = np.int64(math.floor(x[j] * counts_per_rad[j] + noise[j]))
+        if bits < 64:
+            mask = (np.int64(1) << np.int64(bits)) - np.int64(1)
+            c = c & mask
+        out[j] = c
+
+
+class AdeptPlant:
+    """The simulated two-joint arm: state, parameters, encoder and one-period stepping."""
+
+    def __init__(self, robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
+                 initial_deg: list[float] | None = None) -> None:
+        self.params = pack_params(robot)
+        if self.params[P_TE:P_TE + 2].max() > 0 and robot["period_s"] / substeps > 0.5 * self.params[P_TE:P_TE + 2][self.params[P_TE:P_TE + 2] > 0].min():
+            raise ValueError("simulation substeps too few for the electrical time constant "
+                             f"(period/substeps must be at most T_e/2; raise substeps above {substeps})")
+        self.period_s = float(robot["period_s"])
+        self.substeps = int(substeps)
+        self.counter_bits = int(robot["encoder"]["counter_bits"])
+        self.counts_per_rad = np.asarray(robot["encoder"]["counts_per_rev"], dtype=np.float64) / (2 * math.pi)
+        self.noise_counts = float(noise_counts)
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros(2)
+        self._work = np.zeros((5, 6))
+        self.x = np.zeros(6)
+        self.initial = np.radians(initial_deg) if initial_deg is not None else np.zeros(2)
+        self.ticks = 0
+        self.reset()
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.x[0:2]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.x[2:4]
+
+    @property
+    def time_s(self) -> float:
+        return self.ticks * self.period_s
+
+    def reset(self, theta: np.ndarray | None = None) -> None:
+        self.x[:] = 0.0
+        self.x[0:2] = self.initial if theta is None else theta
+        self.ticks = 0
+
+    def step(self, volts: np.ndarray) -> None:
+        """Hold ``volts`` (already through the D/A) for one period."""
+        step_plant(self.params, volts, self.x, self.period_s, self.substeps, self._work)
+        self.ticks += 1
+
+    def read_counts(self, out: np.ndarray) -> np.ndarray:
+        if self.noise_counts > 0.0:
+            self._noise[:] = self._rng.normal(0.0, self.noise_counts, 2)
+        encoder_counts(self.x, self.counts_per_rad, self.counter_bits, self._noise, out)
+        return out

@@ -1,0 +1,104 @@
+"""``SimServoIO``: the simulated AdeptOne behind the ServoIO contract, in process.
+
+``write()`` quantizes the command through the D/A, holds it for one period and advances the plant
+(simulated time moves only on writes, so a run is deterministic and as fast as the CPU allows).
+``read()`` returns the wrapping encoder counters.  The returned :class:`Feedback` and its
+``counts`` array belong to the driver and are valid until the next ``read()`` (no per-tick
+allocation); copy them to keep them.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from drivers.dac import DacQuantizer, quantize_to_volts
+from drivers.sim.plant import AdeptPlant
+from stack.config import Mapping, Number, Vector, _MISSING
+from stack.errors import ConfigError
+from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
+
+OPTIONS = Mapping({
+    "substeps": Number(4, integer=True, min=1, max=1000, doc="RK4 steps per control period"),
+    "noise_counts": Number(0.0, min=0.0, doc="std of additive encoder noise, counts"),
+    "seed": Number(0, integer=True, min=0),
+    "initial_deg": Vector(Number(), "joints", [0.0, 0.0]),
+})
+
+
+def spec_from_robot(robot: dict) -> ServoSpec:
+    """The ServoSpec of a validated ``robot`` config section."""
+    return ServoSpec(joints=robot["joints"], counts_per_rev=list(robot["encoder"]["counts_per_rev"]),
+                     volt_limit=list(robot["volt_limit_V"]), period_s=robot["period_s"],
+                     counter_bits=robot["encoder"]["counter_bits"])
+
+
+def validate_options(spec: Mapping, options: dict, robot: dict, prefix: str = "driver.options") -> dict:
+    """Validate a driver's options mapping; errors name ``driver.options.<key>``."""
+    return spec.validate(options, prefix, {"joints": robot["joints"]})
+
+
+class SimServoIO(ServoIO):
+    """In-process simulated servo: D/A quantization and saturation, full plant, wrapping encoders."""
+
+    def __init__(self, robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
+                 initial_deg: list[float] | None = None) -> None:
+        self.robot = robot
+        self.spec = spec_from_robot(robot)
+        try:
+            self.plant = AdeptPlant(robot, substeps, noise_counts, seed, initial_deg)
+        except ValueError as exc:
+            raise ConfigError(str(exc), "driver.options.substeps") from None
+        self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
+        n = self.spec.joints
+        self._dac_counts = np.zeros(n, dtype=np.int64)
+        self._volts = np.zeros(n)
+        self._zero = np.zeros(n)
+        self._feedback = Feedback(time_s=0.0, counts=np.zeros(n, dtype=np.int64), fault=None)
+        self.enabled = False
+        self.opened = False
+        self.fault: Fault | None = None
+
+    def open(self) -> None:
+        self.opened = True
+
+    def enable(self) -> None:
+        if not self.opened:
+            self.open()
+        self.fault = None
+        self.enabled = True
+
+    def read(self) -> Feedback:
+        fb = self._feedback
+        fb.time_s = self.plant.time_s
+        self.plant.read_counts(fb.counts)
+        fb.fault = self.fault
+        return fb
+
+    def write(self, volts: np.ndarray) -> None:
+        d = self.dac
+        if self.enabled:
+            if not quantize_to_volts(volts, d.mid, d.lsb, d.lo_count, d.hi_count, self._dac_counts,
+                                     self._volts):
+                self.fault = Fault(FaultCode.NON_FINITE, None, "non-finite command written")
+                self._volts[:] = 0.0
+        else:
+            self._volts[:] = 0.0
+        self.plant.step(self._volts)
+
+    @property
+    def applied_volts(self) -> np.ndarray:
+        """The voltage the D/A put out on the last write (quantized, saturated)."""
+        return self._volts
+
+    def disable(self) -> None:
+        self.enabled = False
+        self._volts[:] = 0.0
+
+    def close(self) -> None:
+        self.enabled = False
+        self.opened = False
+
+
+def create(robot: dict, **options: object) -> SimServoIO:
+    """Entry point ``servostack.drivers: sim``: ``create(robot=..., **driver.options)``."""
+    opts = validate_options(OPTIONS, dict(options), robot)
+    return SimServoIO(robot, **opts)

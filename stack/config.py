@@ -1,0 +1,281 @@
+"""Config loading and validation: YAML (``safe_load`` only), ``extends:``, key-path errors.
+
+A config is a YAML mapping.  ``extends: other.yaml`` (a path relative to the file, or a list of them)
+merges the named files underneath, key by key.  The merged mapping is validated against a schema
+(``stack.schema``) built from the small spec classes below; every error names the key path, the
+value and what was expected, and an unknown key is reported with the nearest valid key.
+Validation returns plain nested dicts with every default filled in.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Callable, Mapping as TMapping
+
+import yaml
+
+from stack.errors import ConfigError
+
+_MISSING = object()
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+class Spec:
+    """Base of all value specs.  ``default`` is used when the key is absent (``_MISSING``: required)."""
+
+    def __init__(self, default: Any = _MISSING, doc: str = "") -> None:
+        self.default = default
+        self.doc = doc
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def fill_default(self, path: str, ctx: dict) -> Any:
+        if self.default is _MISSING:
+            raise ConfigError("required key is missing", path)
+        default = self.default(ctx) if callable(self.default) else copy.deepcopy(self.default)
+        return self.validate(default, path, ctx)
+
+
+class Number(Spec):
+    def __init__(self, default: Any = _MISSING, *, min: float | None = None, max: float | None = None,
+                 positive: bool = False, integer: bool = False, doc: str = "") -> None:
+        super().__init__(default, doc)
+        self.min, self.max, self.positive, self.integer = min, max, positive, integer
+
+    def expected(self) -> str:
+        kind = "an integer" if self.integer else "a number"
+        if self.positive:
+            kind = "a positive " + kind.split(" ", 1)[1]
+        if self.min is not None and self.max is not None:
+            return f"{kind} in [{self.min}, {self.max}]"
+        if self.min is not None:
+            return f"{kind} >= {self.min}"
+        if self.max is not None:
+            return f"{kind} <= {self.max}"
+        return kind
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and self.integer and not (isinstance(value, int) or float(value).is_integer()):
+            ok = False
+        if ok and not math.isfinite(value):
+            ok = False
+        if ok and self.positive and not value > 0:
+            ok = False
+        if ok and self.min is not None and value < self.min:
+            ok = False
+        if ok and self.max is not None and value > self.max:
+            ok = False
+        if not ok:
+            raise ConfigError(f"expected {self.expected()}, got {_show(value)}", path)
+        return int(value) if self.integer else float(value)
+
+
+class Bool(Spec):
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if not isinstance(value, bool):
+            raise ConfigError(f"expected true or false, got {_show(value)}", path)
+        return value
+
+
+class String(Spec):
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if not isinstance(value, str):
+            raise ConfigError(f"expected a string, got {_show(value)}", path)
+        return value
+
+
+class Choice(Spec):
+    def __init__(self, choices: list[str], default: Any = _MISSING, doc: str = "") -> None:
+        super().__init__(default, doc)
+        self.choices = choices
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if value not in self.choices:
+            near = difflib.get_close_matches(str(value), self.choices, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise ConfigError(f"expected one of {', '.join(self.choices)}, got {_show(value)}{hint}", path)
+        return value
+
+
+class Vector(Spec):
+    """A fixed-length list.  ``length="joints"`` takes the robot's joint count from the context."""
+
+    def __init__(self, item: Spec, length: int | str = "joints", default: Any = _MISSING,
+                 doc: str = "") -> None:
+        super().__init__(default, doc)
+        self.item, self.length = item, length
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        n = ctx.get("joints", 2) if self.length == "joints" else self.length
+        what = "numbers" if isinstance(self.item, Number) else "values"
+        per = " (one per joint)" if self.length == "joints" else ""
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"expected {n} {what}{per}, got {_show(value)}", path)
+        if len(value) != n:
+            raise ConfigError(f"expected {n} {what}{per}, got {len(value)}", path)
+        return [self.item.validate(v, f"{path}[{i}]", ctx) for i, v in enumerate(value)]
+
+
+class Any_(Spec):
+    """Anything (validated later by its consumer, e.g. a driver's options)."""
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        return copy.deepcopy(value)
+
+
+class Mapping(Spec):
+    """A mapping with a fixed set of keys; unknown keys are errors with the nearest key suggested."""
+
+    def __init__(self, fields: dict[str, Spec], default: Any = None, doc: str = "",
+                 check: Callable[[dict, str], None] | None = None) -> None:
+        super().__init__({} if default is None else default, doc)
+        self.fields = fields
+        self.check = check
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"expected a mapping, got {_show(value)}", path or "<top>")
+        out: dict[str, Any] = {}
+        for key in value:
+            if key not in self.fields:
+                near = difflib.get_close_matches(str(key), list(self.fields), n=1, cutoff=0.5)
+                hint = f" (did you mean {near[0]!r}?)" if near else ""
+                valid = "" if hint else f"; valid keys: {', '.join(self.fields)}"
+                raise ConfigError(f"unknown key{hint}{valid}", _join(path, key))
+        for key, spec in self.fields.items():
+            sub = _join(path, key)
+            out[key] = spec.validate(value[key], sub, ctx) if key in value else spec.fill_default(sub, ctx)
+        if self.check is not None:
+            self.check(out, path)
+        return out
+
+
+class Tagged(Spec):
+    """A mapping whose ``kind`` key selects which of several Mapping specs applies."""
+
+    def __init__(self, variants: dict[str, Mapping], default_kind: str, doc: str = "") -> None:
+        super().__init__({"kind": default_kind}, doc)
+        self.variants = variants
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if not isinstance(value, dict):
+            raise ConfigError(f"expected a mapping with a 'kind' key, got {_show(value)}", path)
+        kind = Choice(list(self.variants)).validate(value.get("kind", self.default["kind"]),
+                                                    _join(path, "kind"), ctx)
+        rest = {k: v for k, v in value.items() if k != "kind"}
+        out = self.variants[kind].validate(rest, path, ctx)
+        return {"kind": kind, **out}
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}.{key}" if path else str(key)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def _read_yaml(path: Path, key: str) -> dict:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"file not found: {path}", key) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read {path}: {exc}", key) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{path}: {problem}{where}", key) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}", key)
+    return data
+
+
+def merge(base: dict, over: dict) -> dict:
+    """Deep-merge ``over`` onto ``base`` (mappings merge key by key; anything else replaces)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = "config") -> dict:
+    """Read a YAML config and everything it ``extends``, merged, not yet validated."""
+    path = Path(path).resolve()
+    if path in _seen:
+        raise ConfigError(f"circular extends: {' -> '.join(p.name for p in _seen + (path,))}", "extends")
+    data = _read_yaml(path, _key)
+    parents = data.pop("extends", [])
+    if isinstance(parents, str):
+        parents = [parents]
+    if not isinstance(parents, list) or not all(isinstance(p, str) for p in parents):
+        raise ConfigError(f"expected a file name or a list of them, got {_show(parents)}", "extends")
+    merged: dict = {}
+    for parent in parents:
+        merged = merge(merged, load_raw(path.parent / parent, _seen + (path,), "extends"))
+    return merge(merged, data)
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Parse ``dotted.key=VALUE`` (VALUE read as YAML) from ``--set``."""
+    if "=" not in text:
+        raise ConfigError(f"expected dotted.key=VALUE, got {text!r}", "--set")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    if not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"expected dotted.key=VALUE, got {text!r}", "--set")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        raise ConfigError(f"cannot read the value {raw!r}", key) from None
+    return key.split("."), value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    out = copy.deepcopy(data)
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = out
+        for part in parts[:-1]:
+            nxt = node.get(part)
+            if not isinstance(nxt, dict):
+                nxt = node[part] = {}
+            node = nxt
+        node[parts[-1]] = value
+    return out
+
+
+def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> dict:
+    """Load, merge, override and validate a config; returns the resolved config (plain dicts)."""
+    from stack.schema import validate
+
+    raw = apply_overrides(load_raw(path), overrides or [])
+    cfg = validate(raw)
+    cfg["_source"] = str(Path(path))
+    return cfg
+
+
+def config_hash(cfg: TMapping[str, Any]) -> str:
+    """A stable hash of a resolved config (without its source path)."""
+    clean = {k: v for k, v in cfg.items() if not k.startswith("_")}
+    return hashlib.sha256(json.dumps(clean, sort_keys=True).encode()).hexdigest()[:16]
