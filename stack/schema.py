@@ -101,6 +101,8 @@ PID = Mapping({
 
 NETWORK = Mapping({
     "hidden": Number(4, integer=True, min=1, max=256),
+    "activation": Choice(["sigmoid", "tanh"], "tanh",
+                         doc="hidden layer: logistic sigmoid (paper) or bipolar sigmoid tanh"),
     "bias": Bool(False, doc="bias inputs on the hidden and output layers (the paper has none)"),
     "gamma": _per_joint([0.07, 0.04], min=0.0, doc="output-layer rates γ_jk per output k, eq. (12)"),
     "lambda": Number(0.01, min=0.0, doc="input-layer rate λ_ij, eq. (13)"),
@@ -112,8 +114,8 @@ SENSITIVITY = Tagged({
     # eq. (27): b = ∂q/∂u_n ≈ Σ (t_i - t_{i-1}) B(θ_i)
     "literal": Mapping({}),                                   # sum from the trial's start: grows as t·B
     "one_step": Mapping({}),                                  # b = Δt·B
-    "window": Mapping({"window_s": Number(0.1, positive=True)}),   # sum over the last window_s
-    "window_position": Mapping({"window_s": Number(0.1, positive=True)}),  # + position block w²/2·L̄⁻¹
+    "window": Mapping({"window_s": Number(0.2, positive=True)}),   # sum over the last window_s
+    "window_position": Mapping({"window_s": Number(0.2, positive=True)}),  # + position block w²/2·L̄⁻¹
 }, "window")
 
 MODEL_ERROR = Mapping({
@@ -132,6 +134,8 @@ CONTROLLER = Mapping({
     "network": NETWORK,
     "sensitivity": SENSITIVITY,
     "model_error": MODEL_ERROR,
+    "model_coupling": Choice(["coupled", "decoupled"], "decoupled",
+                             doc="L̄ of the learning law: full M(θ)/K, or its diagonal only"),
     "velocity": VELOCITY_SCHEMA,
     "deadzone": DEADZONE_SCHEMA,
 })

@@ -1,0 +1,189 @@
+"""The ``servostack`` command line: ``run``, ``check``, ``drive`` and ``identify``.
+
+Exit status: 0 done; 1 the run stopped on a fault (safe stop done, results written); 2 bad input
+(config or command line: one clear line, no traceback); 3 drive or bus unavailable; 130 / 143
+interrupted by SIGINT / SIGTERM (safe stop done, results written).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from stack.errors import ConfigError, DriveError, ServostackError
+from stack.servoio import Fault, FaultCode
+
+EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT, EXIT_UNAVAILABLE = 0, 1, 2, 3
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports bad command lines as ConfigError (exit 2, one line)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise ConfigError(message, "command line")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="servostack", description="PD/PID + neural-network trajectory control (Jiang 2010) "
+                                                "on simulated and real servo drives.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    run = sub.add_parser("run", help="run trial 0 (PD only) and learning trials 1..N")
+    run.add_argument("config")
+    run.add_argument("--trials", type=int, help="learning trials after the PD-only trial 0")
+    run.add_argument("--driver", help="driver name (entry point in servostack.drivers)")
+    run.add_argument("--out", help="results directory (default: results/<config name>)")
+    run.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE",
+                     help="override a config key (VALUE is read as YAML)")
+    run.add_argument("--realtime", action="store_true", help="pace the loop on the clock at the period")
+    run.add_argument("--can-log", metavar="FILE", help="log the CAN traffic (.log, .asc, .blf by suffix)")
+    run.add_argument("--weights", metavar="FILE", help="resume learning from a weights file")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+
+    check = sub.add_parser("check", help="validate a config and print it resolved")
+    check.add_argument("config")
+    check.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+
+    drive = sub.add_parser("drive", help="run a simulated drive on a CAN bus")
+    drive.add_argument("config")
+    drive.add_argument("--interface", help="python-can interface (socketcan, virtual, ...)")
+    drive.add_argument("--channel", help="CAN channel (vcan0, ...)")
+    drive.add_argument("--bitrate", type=int)
+    drive.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+
+    ident = sub.add_parser("identify", help="identify the dead band or the friction of each joint")
+    ident.add_argument("what", choices=["deadzone", "friction"])
+    ident.add_argument("config")
+    ident.add_argument("--driver")
+    ident.add_argument("--out", metavar="FILE.yaml", help="write a YAML fragment a config can extend")
+    ident.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+    return p
+
+
+def _load(args: argparse.Namespace) -> dict:
+    from stack.config import load_config
+    return load_config(args.config, args.set)
+
+
+def _table(summary: dict) -> str:
+    rows = ["trial  learning  rms err [deg]       max err [deg]       rms vel err [deg/s]  nn share     rms u [V]    faults"]
+    for t in summary["trials"]:
+        def f(key: str, fmt: str = "{:8.4f}") -> str:
+            return " ".join(fmt.format(v) if v is not None else "     n/a" for v in t[key])
+        faults = ", ".join(x["code"] for x in t["faults"]) or "-"
+        rows.append(f"{t['trial']:>5}  {'yes' if t['learning'] else 'no':>8}  {f('rms_position_error_deg')}  "
+                    f"{f('max_position_error_deg')}  {f('rms_velocity_error_deg_s', '{:9.3f}')}  "
+                    f"{f('nn_effort_share', '{:5.2f}')}  {f('rms_voltage', '{:5.2f}')}  {faults}")
+    flat = summary.get("learning_flattens_after_trial")
+    if flat and any(v is not None for v in flat):
+        rows.append(f"learning curve flattens after trial (per joint): {flat}")
+    return "\n".join(rows)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from stack.runner import build_runner, execute
+
+    if args.trials is not None and args.trials < 0:
+        raise ConfigError(f"expected a non-negative integer, got {args.trials}", "--trials")
+    cfg = _load(args)
+    name = args.driver or cfg["driver"]["name"]
+    if args.driver and args.driver != cfg["driver"]["name"]:
+        cfg["driver"] = {"name": args.driver, "options": {}}
+    if args.can_log:
+        cfg["driver"]["options"]["log_file"] = args.can_log
+    out = Path(args.out) if args.out else Path("results") / cfg["name"]
+    progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    runner = build_runner(cfg, driver_name=name, realtime=args.realtime, weights=args.weights,
+                          progress=progress)
+    received: list[int] = []
+
+    def on_signal(signum: int, _frame: object) -> None:
+        received.append(signum)
+        runner.loop.request_stop(Fault(FaultCode.INTERRUPTED, None, signal.Signals(signum).name))
+
+    previous = {s: signal.signal(s, on_signal) for s in SIGNAL_EXIT}
+    try:
+        if progress:
+            progress(f"servostack run: {cfg['name']} on driver {name!r}, "
+                     f"{runner.ticks_per_trial} ticks/trial at {runner.period_s * 1e3:g} ms"
+                     + (", real time" if args.realtime else ", simulated time"))
+        summary = execute(runner, args.trials, out)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    print(_table(summary))
+    print(f"results written to {out}/")
+    if received:
+        return SIGNAL_EXIT.get(signal.Signals(received[0]), 130)
+    if summary["faults"]:
+        print(f"stopped on fault: {', '.join(Fault(FaultCode[f['code'].upper()], f['joint'], f['detail']).__str__() for f in summary['faults'])}",
+              file=sys.stderr)
+        return EXIT_FAULT
+    return EXIT_OK
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    import yaml
+    cfg = _load(args)
+    cfg.pop("_source", None)
+    print(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True), end="")
+    print(f"# {args.config}: valid", file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_drive(args: argparse.Namespace) -> int:
+    from importlib import metadata
+    cfg = _load(args)
+    eps = {ep.name: ep for ep in metadata.entry_points(group="servostack.simulated_drives")}
+    if "can" not in eps:
+        raise DriveError("no simulated CAN drive installed (entry point servostack.simulated_drives: can)")
+    serve = eps["can"].load()
+    return int(serve(cfg, interface=args.interface, channel=args.channel, bitrate=args.bitrate) or 0)
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from drivers.registry import create_driver
+    from stack import identify
+
+    cfg = _load(args)
+    name = args.driver or cfg["driver"]["name"]
+    options = cfg["driver"]["options"] if name == cfg["driver"]["name"] else {}
+    io = create_driver(name, cfg["robot"], dict(options))
+    fn = identify.identify_deadzone if args.what == "deadzone" else identify.identify_friction
+    result = fn(cfg, io, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(json.dumps(result, indent=1, default=str))
+    if args.out:
+        identify.write_fragment(result, Path(args.out))
+        print(f"fragment written to {args.out}", file=sys.stderr)
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "check": cmd_check, "drive": cmd_drive, "identify": cmd_identify}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = _parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except ServostackError as exc:
+        print(f"servostack: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("servostack: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: one line, and the traceback only on request
+        if os.environ.get("SERVOSTACK_DEBUG"):
+            raise
+        print(f"servostack: internal error: {type(exc).__name__}: {exc} (set SERVOSTACK_DEBUG=1 for "
+              "the traceback)", file=sys.stderr)
+        return EXIT_FAULT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

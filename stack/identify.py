@@ -1,0 +1,405 @@
+"""Identification of the amplifier dead band and the joint friction on any ServoIO.
+
+Only the ServoIO contract is used (open, enable, read, write, disable), so the same code runs on
+the simulated servo, over CAN, or on a real drive.  Three experiments per joint, each at several
+positions and repeated (the other joint is held by a PD loop, moves between tests are PD moves
+written here):
+
+1. **Break-away ramps** (``identify_deadzone``): from rest, a slow open-loop voltage ramp at
+   ``ramp_V_per_s`` in each direction until the joint moves.  What is seen is the *total*
+   break-away voltage at the amplifier input, dead-band edge + (Coulomb + stiction)/slope.  The
+   joint counts as moving when, in the same direction as the ramp, it has moved at least
+   ``MOTION_COUNTS`` counts from where it started AND its velocity (slope of a least-squares line
+   over the last ``MOTION_WINDOW_S``) exceeds ``MOTION_RAD_S``: 0.02 rad/s (1.1 °/s) is about ten
+   times the creep speed a smoothed friction model (or a real drive's micro-slip) allows under the
+   break-away force, and 2 counts excludes a single quantization step.  The detection comes late by
+   about sqrt(2·MOTION_RAD_S·r·L̄) volts (L̄ = inertia/torque constant, r the ramp rate), which is
+   why the ramp rate is reported beside the result.
+2. **Moving band test** (``identify_deadzone``): the dead band itself, separated from friction.
+   With the joint moving at a steady speed, a test voltage u_t is held for ``BAND_WINDOW_S`` and the
+   acceleration measured (quadratic fit).  Friction depends on the sign of the velocity, the
+   amplifier's dead band on the sign of the voltage, so while moving the acceleration is
+   a(u_t) = c_s + s_r·max(u_t − b_r, 0) + s_l·min(u_t − b_l, 0): flat inside the band, linear
+   outside it.  A hinge fit over test voltages in both directions of motion gives b_r and b_l:
+   exactly what the inverse dead-zone compensator (``stack.deadzone``) needs.
+3. **Steady-velocity tests** (``identify_friction``): PD tracking of constant-velocity ramps in
+   both directions; the mean command over the steady part is fitted (least squares) by
+   u = u_0 + d_c sign(ω) + f_v ω.  With the band from (2), the Coulomb part is c_right − b_r.
+
+``write_fragment`` writes a YAML fragment a config can ``extends:`` (``controller.deadzone``).
+"""
+from __future__ import annotations
+
+import datetime
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from stack.encoder import EncoderDecoder
+from stack.errors import ConfigError, FaultStop
+from stack.servoio import ServoIO
+from stack.velocity import LeastSquaresFit, make_estimator
+
+MOTION_COUNTS = 2            # break-away: at least this many counts moved ...
+MOTION_RAD_S = 0.02          # ... and this speed (rad/s) in the ramp's direction
+MOTION_WINDOW_S = 0.02       # least-squares velocity window for the detection
+BAND_SPEED_RAD_S = 0.8       # joint speed during the band test
+BAND_SETTLE_S = 0.15         # steady PD tracking before each test voltage
+BAND_SKIP_S = 0.01           # skip after switching to the test voltage (electrical lag)
+BAND_WINDOW_S = 0.06         # test voltage held this long
+BAND_POINTS = 8              # test voltages per direction of motion
+MAX_RAMP_V = 5.0             # a ramp that reaches this without motion is reported as a failure
+
+Progress = Callable[[str], None] | None
+
+
+class _Bench:
+    """One ServoIO driven tick by tick: decoded angles, a velocity estimate, PD moves and holds."""
+
+    def __init__(self, cfg: dict, io: ServoIO) -> None:
+        self.io = io
+        spec = io.spec
+        self.n = spec.joints
+        self.period = float(spec.period_s)
+        self.decoder = EncoderDecoder(spec.counts_per_rev, spec.counter_bits)
+        self.rad_per_count = self.decoder.rad_per_count.copy()
+        # the PD loops use the configured estimator; break-away detection a slower least-squares fit
+        self.pd_estimator = make_estimator(cfg["controller"]["velocity"], self.n, self.period,
+                                           rad_per_count=self.rad_per_count)
+        self.estimator = LeastSquaresFit(self.n, self.period, max(2, round(MOTION_WINDOW_S / self.period)))
+        ctl = cfg["controller"]
+        scale = 180.0 / math.pi if ctl["gain_units"] == "deg" else 1.0
+        self.kp = np.asarray(ctl["pid"]["kp"], dtype=np.float64) * scale       # V/rad
+        self.kv = np.asarray(ctl["pid"]["kv"], dtype=np.float64) * scale       # V/(rad/s)
+        self.limit = np.minimum(np.asarray(spec.volt_limit, dtype=np.float64),
+                                np.asarray(cfg["robot"]["volt_limit_V"], dtype=np.float64))
+        self.theta = np.zeros(self.n)
+        self.velocity = np.zeros(self.n)       # detection estimate (slow, smooth)
+        self.pd_velocity = np.zeros(self.n)    # PD estimate (the configured estimator)
+        self.time = 0.0
+        self.u = np.zeros(self.n)
+        self.hold = np.zeros(self.n)       # PD targets of the joints not under test
+
+    def start(self) -> None:
+        self.io.open()
+        self.io.enable()
+        fb = self.io.read()
+        self._check(fb)
+        self.theta[:] = self.decoder.reset(fb.counts)
+        self.estimator.reset(self.theta)
+        self.pd_estimator.reset(self.theta)
+        self.time = fb.time_s
+        self.hold[:] = self.theta
+
+    def stop(self) -> None:
+        try:
+            self.u[:] = 0.0
+            self.io.write(self.u)
+        finally:
+            self.io.disable()
+
+    def _check(self, fb: object) -> None:
+        fault = getattr(fb, "fault", None)
+        if fault is not None:
+            raise FaultStop(fault)
+
+    def tick(self) -> None:
+        """Write ``self.u`` (clipped to the limits), then read the next sample."""
+        np.clip(self.u, -self.limit, self.limit, out=self.u)
+        self.io.write(self.u)
+        fb = self.io.read()
+        self._check(fb)
+        dt = fb.time_s - self.time
+        self.time = fb.time_s
+        self.theta[:] = self.decoder.update(fb.counts)
+        dt = dt if dt > 0 else self.period
+        self.velocity[:] = self.estimator.update(self.theta, dt)
+        self.pd_velocity[:] = self.pd_estimator.update(self.theta, dt)
+
+    def pd(self, j: int, target: float, target_vel: float) -> float:
+        return self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
+
+    def hold_others(self, joint: int) -> None:
+        for k in range(self.n):
+            if k != joint:
+                self.u[k] = self.pd(k, self.hold[k], 0.0)
+
+    def move(self, joint: int, target: float, speed: float = 0.5, settle_s: float = 0.3) -> None:
+        """PD move of ``joint`` to ``target`` (rad) on a 1 − cos profile, then settle there."""
+        start = self.theta[joint]
+        dist = target - start
+        duration = max(0.2, 2.0 * abs(dist) / speed)
+        steps = int(duration / self.period)
+        for k in range(steps + int(settle_s / self.period)):
+            s = min(1.0, (k + 1) / steps) if steps else 1.0
+            ref = start + dist * 0.5 * (1.0 - math.cos(math.pi * s))
+            vref = 0.0 if s >= 1.0 else dist * 0.5 * math.pi * math.sin(math.pi * s) / duration
+            self.hold_others(joint)
+            self.u[joint] = self.pd(joint, ref, vref)
+            self.tick()
+
+    def rest(self, joint: int, seconds: float) -> None:
+        """Hold every joint where it is for ``seconds`` (the tested joint at 0 V)."""
+        for _ in range(int(seconds / self.period)):
+            self.hold_others(joint)
+            self.u[joint] = 0.0
+            self.tick()
+
+
+def _stats(samples: list[float]) -> dict:
+    arr = np.asarray(samples, dtype=np.float64)
+    ok = arr[np.isfinite(arr)]
+    return {"mean": float(ok.mean()) if ok.size else math.nan,
+            "std": float(ok.std(ddof=1)) if ok.size > 1 else 0.0,
+            "samples": [float(x) for x in arr]}
+
+
+def _ramp(bench: _Bench, joint: int, direction: int, rate: float) -> float:
+    """Open-loop ramp from rest until break-away; returns the voltage at detection (nan if none)."""
+    start = bench.theta[joint]
+    min_move = MOTION_COUNTS * bench.rad_per_count[joint]
+    u = 0.0
+    while abs(u) < MAX_RAMP_V:
+        u += direction * rate * bench.period
+        bench.hold_others(joint)
+        bench.u[joint] = u
+        bench.tick()
+        moved = direction * (bench.theta[joint] - start)
+        if moved >= min_move and direction * bench.velocity[joint] >= MOTION_RAD_S:
+            return u
+    return math.nan
+
+
+def _acceleration(times: np.ndarray, angles: np.ndarray) -> tuple[float, float]:
+    """Acceleration and mean velocity of a quadratic least-squares fit θ(t) = c0 + c1 t + c2 t²."""
+    t = times - times.mean()
+    c2, c1, _ = np.polyfit(t, angles - angles.mean(), 2)
+    return 2.0 * c2, c1
+
+
+def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: float) -> float:
+    """Accelerate to a steady speed, hold ``u_test`` for the window; returns the acceleration."""
+    speed = direction * BAND_SPEED_RAD_S
+    p = bench.period
+    ramp_up = int(0.1 / p)
+    start = bench.theta[joint]
+    ref, vref = start, 0.0
+    for k in range(ramp_up + int(BAND_SETTLE_S / p)):
+        vref = speed * min(1.0, (k + 1) / ramp_up)
+        ref += vref * p
+        bench.hold_others(joint)
+        bench.u[joint] = bench.pd(joint, ref, vref)
+        bench.tick()
+    times, angles = [], []
+    for k in range(int((BAND_SKIP_S + BAND_WINDOW_S) / p)):
+        bench.hold_others(joint)
+        bench.u[joint] = u_test
+        bench.tick()
+        if k * p >= BAND_SKIP_S:
+            times.append(bench.time)
+            angles.append(bench.theta[joint])
+    acc, vel = _acceleration(np.asarray(times), np.asarray(angles))
+    bench.move(joint, home, settle_s=0.2)
+    if direction * vel <= 0.0:       # stopped or reversed inside the window: not a valid point
+        return math.nan
+    return acc
+
+
+def _hinge_fit(u: np.ndarray, s: np.ndarray, a: np.ndarray, right_max: float,
+               left_min: float) -> tuple[float, float]:
+    """Fit a = c_s + s_r·max(u − b_r, 0) + s_l·min(u − b_l, 0) (c_s per direction of motion)."""
+    def residual(br: float, bl: float) -> float:
+        x = np.column_stack([(s > 0), (s < 0), np.maximum(u - br, 0.0), np.minimum(u - bl, 0.0)])
+        coef, *_ = np.linalg.lstsq(x.astype(np.float64), a, rcond=None)
+        return float(np.sum((x @ coef - a) ** 2))
+
+    best = (math.inf, 0.0, 0.0)
+    grid_r = np.linspace(0.0, right_max, 61)
+    grid_l = np.linspace(left_min, 0.0, 61)
+    for br in grid_r:
+        for bl in grid_l:
+            r = residual(br, bl)
+            if r < best[0]:
+                best = (r, br, bl)
+    step_r, step_l = grid_r[1] - grid_r[0], grid_l[1] - grid_l[0]
+    for _ in range(3):                   # refine around the best point on finer grids
+        _, br0, bl0 = best
+        for br in np.linspace(br0 - step_r, br0 + step_r, 21):
+            for bl in np.linspace(bl0 - step_l, bl0 + step_l, 21):
+                if br < 0.0 or bl > 0.0:
+                    continue
+                r = residual(br, bl)
+                if r < best[0]:
+                    best = (r, br, bl)
+        step_r, step_l = step_r / 10.0, step_l / 10.0
+    return best[1], best[2]
+
+
+def _check_args(cfg: dict, io: ServoIO, positions_deg: list, repeats: int, ramp: float) -> None:
+    if io.spec.joints != cfg["robot"]["joints"]:
+        raise ConfigError(f"the driver has {io.spec.joints} joints, the config {cfg['robot']['joints']}",
+                          "robot.joints")
+    if not ramp > 0:
+        raise ConfigError(f"expected a positive ramp rate, got {ramp}", "--ramp")
+    if repeats < 1:
+        raise ConfigError(f"expected at least 1 repeat, got {repeats}", "--repeats")
+    limits = cfg["robot"]["kinematics"]["joint_limits_deg"]
+    for p in positions_deg:
+        for j, (lo, hi) in enumerate(limits):
+            if not lo + 30.0 <= p <= hi - 30.0:
+                raise ConfigError(f"position {p}° is within 30° of joint {j + 1}'s limits {lo}..{hi}",
+                                  "--positions")
+
+
+def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
+                      positions_deg: list | None = None, repeats: int = 3,
+                      progress: Progress = None, band_test: bool = True) -> dict:
+    """Break-away ramps and moving band tests per joint and direction; returns the result dict.
+
+    ``result["deadzone"]`` holds ``right_V`` / ``left_V`` per joint: the band edges from the band
+    test (what the compensator needs), or the break-away voltages when ``band_test`` is False.
+    """
+    positions = [0.0] if not positions_deg else [float(p) for p in positions_deg]
+    _check_args(cfg, io, positions, repeats, ramp_V_per_s)
+    say = progress or (lambda message: None)
+    bench = _Bench(cfg, io)
+    joints: list[dict] = []
+    try:
+        bench.start()
+        home = bench.theta.copy()
+        for j in range(bench.n):
+            ba = {1: [], -1: []}
+            band = {"right": [], "left": []}
+            for pos in positions:
+                target = math.radians(pos)
+                for rep in range(repeats):
+                    bench.hold[:] = home
+                    bench.move(j, target)
+                    for direction in (1, -1):
+                        bench.rest(j, 0.2)
+                        ba[direction].append(_ramp(bench, j, direction, ramp_V_per_s))
+                        bench.rest(j, 0.1)
+                        bench.move(j, target)
+                    say(f"joint {j + 1} at {pos:g}° run {rep + 1}: break-away "
+                        f"{ba[1][-1]:+.3f} V / {ba[-1][-1]:+.3f} V")
+                    if band_test:
+                        right_max = ba[1][-1] if math.isfinite(ba[1][-1]) else MAX_RAMP_V
+                        left_min = ba[-1][-1] if math.isfinite(ba[-1][-1]) else -MAX_RAMP_V
+                        tests = np.linspace(left_min - 0.6 * abs(left_min) - 0.3,
+                                            right_max + 0.6 * right_max + 0.3, BAND_POINTS)
+                        us, ss, acc = [], [], []
+                        for u_t in tests:
+                            for direction in (1, -1):
+                                us.append(u_t)
+                                ss.append(direction)
+                                acc.append(_band_test(bench, j, direction, float(u_t), target))
+                        a = np.asarray(acc)
+                        ok = np.isfinite(a)
+                        br, bl = _hinge_fit(np.asarray(us)[ok], np.asarray(ss)[ok], a[ok],
+                                            right_max, left_min)
+                        band["right"].append(br)
+                        band["left"].append(bl)
+                        say(f"joint {j + 1} at {pos:g}° run {rep + 1}: dead band {bl:+.3f} .. {br:+.3f} V")
+            joints.append({
+                "breakaway_right_V": _stats(ba[1]), "breakaway_left_V": _stats(ba[-1]),
+                **({"band_right_V": _stats(band["right"]), "band_left_V": _stats(band["left"])}
+                   if band_test else {}),
+            })
+            bench.hold[j] = home[j]
+            bench.move(j, home[j])
+    finally:
+        bench.stop()
+    key_r, key_l = ("band_right_V", "band_left_V") if band_test else ("breakaway_right_V", "breakaway_left_V")
+    return {
+        "experiment": "deadzone",
+        "ramp_V_per_s": float(ramp_V_per_s),
+        "positions_deg": positions,
+        "repeats": int(repeats),
+        "detection": {"counts": MOTION_COUNTS, "velocity_rad_s": MOTION_RAD_S,
+                      "window_s": MOTION_WINDOW_S},
+        "band_test": {"enabled": band_test, "speed_rad_s": BAND_SPEED_RAD_S,
+                      "window_s": BAND_WINDOW_S, "points_per_direction": BAND_POINTS},
+        "joints": joints,
+        "deadzone": {"right_V": [max(0.0, jr[key_r]["mean"]) for jr in joints],
+                     "left_V": [min(0.0, jr[key_l]["mean"]) for jr in joints]},
+    }
+
+
+def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = None,
+                      positions_deg: list | None = None, distance_deg: float = 30.0,
+                      progress: Progress = None) -> dict:
+    """Steady-velocity tests; least-squares fit of u = u_0 + d_c sign(ω) + f_v ω per joint."""
+    speeds = [0.2, 0.4, 0.7, 1.0] if not speeds_rad_s else [abs(float(s)) for s in speeds_rad_s]
+    positions = [0.0] if not positions_deg else [float(p) for p in positions_deg]
+    _check_args(cfg, io, positions, 1, 1.0)
+    say = progress or (lambda message: None)
+    bench = _Bench(cfg, io)
+    half = 0.5 * math.radians(distance_deg)
+    joints: list[dict] = []
+    try:
+        bench.start()
+        home = bench.theta.copy()
+        for j in range(bench.n):
+            omegas, volts = [], []
+            for pos in positions:
+                centre = math.radians(pos)
+                for speed in speeds:
+                    for direction in (1, -1):
+                        start = centre - direction * half
+                        bench.move(j, start)
+                        duration = 2.0 * half / speed
+                        steps = int(duration / bench.period)
+                        ref = start
+                        u_sum, w_sum, count = 0.0, 0.0, 0
+                        for k in range(steps):
+                            vref = direction * speed
+                            ref += vref * bench.period
+                            bench.hold_others(j)
+                            bench.u[j] = bench.pd(j, ref, vref)
+                            u_applied = float(np.clip(bench.u[j], -bench.limit[j], bench.limit[j]))
+                            bench.tick()
+                            if k >= steps // 3:       # the steady part: the last two thirds
+                                u_sum += u_applied
+                                w_sum += bench.velocity[j]
+                                count += 1
+                        omegas.append(w_sum / count)
+                        volts.append(u_sum / count)
+                    say(f"joint {j + 1} at {pos:g}°: ±{speed:g} rad/s -> "
+                        f"{volts[-2]:+.3f} V / {volts[-1]:+.3f} V")
+            w = np.asarray(omegas)
+            x = np.column_stack([np.ones_like(w), np.sign(w), w])
+            (u0, dc, fv), *_ = np.linalg.lstsq(x, np.asarray(volts), rcond=None)
+            resid = np.asarray(volts) - x @ np.array([u0, dc, fv])
+            joints.append({"offset_V": float(u0), "coulomb_V": float(dc), "viscous_V_s_per_rad": float(fv),
+                           "intercept_right_V": float(u0 + dc), "intercept_left_V": float(u0 - dc),
+                           "rms_residual_V": float(np.sqrt(np.mean(resid ** 2))),
+                           "velocity_rad_s": [float(v) for v in omegas], "voltage_V": [float(v) for v in volts]})
+            bench.move(j, home[j])
+    finally:
+        bench.stop()
+    return {"experiment": "friction", "speeds_rad_s": speeds, "positions_deg": positions,
+            "distance_deg": float(distance_deg), "joints": joints}
+
+
+def write_fragment(result: dict, path: str | Path, *, source: str = "") -> Path:
+    """Write the YAML fragment that sets ``controller.deadzone`` from an identification result."""
+    import yaml
+
+    dz = result["deadzone"]
+    fragment = {"controller": {"deadzone": {"enabled": True,
+                                            "right_V": [round(v, 4) for v in dz["right_V"]],
+                                            "left_V": [round(v, 4) for v in dz["left_V"]]}}}
+    lines = [f"# written by servostack identify deadzone, {datetime.date.today().isoformat()}"]
+    if source:
+        lines.append(f"# from: {source}")
+    lines.append(f"# ramp {result['ramp_V_per_s']:g} V/s, positions {result['positions_deg']} deg, "
+                 f"{result['repeats']} repeats; band test: {result['band_test']['enabled']}")
+    for j, jr in enumerate(result["joints"]):
+        parts = [f"{name} {jr[name]['mean']:+.4f} ± {jr[name]['std']:.4f} V" for name in jr]
+        lines.append(f"# joint {j + 1}: " + "; ".join(parts))
+    text = "\n".join(lines) + "\n" + yaml.safe_dump(fragment, default_flow_style=None, sort_keys=False)
+    out = Path(path)
+    out.write_text(text, encoding="utf-8")
+    return out

@@ -1,0 +1,62 @@
+"""Deadline pacing for real-time runs: wake at k·period, measure how late each wake-up was.
+
+A wake-up sleeps until ``spin_s`` before the deadline and then spins on ``perf_counter``, which is
+what keeps the lateness p99 in the tens of microseconds on a stock kernel.  A tick whose work ran
+past the next deadline is an overrun: the schedule is not shifted (the next deadline stays at
+(k+1)·period), so lateness shows it and the loop catches up.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+class DeadlinePacer:
+    """Paces a loop at ``period_s``; ``lateness_s`` holds one value per tick (preallocated)."""
+
+    def __init__(self, period_s: float, capacity: int, spin_s: float = 0.0003) -> None:
+        self.period_s = float(period_s)
+        self.spin_s = float(spin_s)
+        self.lateness_s = np.zeros(capacity)
+        self.count = 0
+        self.overruns = 0
+        self._start = 0.0
+
+    def start(self) -> None:
+        self._start = time.perf_counter()
+        self.count = 0
+        self.overruns = 0
+
+    def wait(self) -> None:
+        """Block until the next deadline and record the lateness of this wake-up."""
+        deadline = self._start + self.count * self.period_s
+        now = time.perf_counter()
+        if now > deadline + self.period_s:
+            self.overruns += 1
+        else:
+            remaining = deadline - now - self.spin_s
+            if remaining > 0:
+                time.sleep(remaining)
+            while time.perf_counter() < deadline:
+                pass
+            now = time.perf_counter()
+        if self.count < self.lateness_s.shape[0]:
+            self.lateness_s[self.count] = now - deadline
+        self.count += 1
+
+    def report(self) -> dict:
+        """Lateness p50 / p99 / max (µs) and the overrun count, for ``summary.json``."""
+        late = self.lateness_s[:min(self.count, self.lateness_s.shape[0])]
+        if late.size == 0:
+            return {"ticks": 0, "lateness_p50_us": 0.0, "lateness_p99_us": 0.0,
+                    "lateness_max_us": 0.0, "overruns": 0}
+        us = late * 1e6
+        hist, edges = np.histogram(us, bins=[0, 10, 20, 50, 100, 200, 500, 1000, 1e9])
+        return {"ticks": int(late.size),
+                "lateness_p50_us": float(np.percentile(us, 50)),
+                "lateness_p99_us": float(np.percentile(us, 99)),
+                "lateness_max_us": float(us.max()),
+                "overruns": int(self.overruns),
+                "lateness_histogram_us": {f"<{int(e) if e < 1e9 else 'inf'}": int(c)
+                                          for e, c in zip(edges[1:], hist)}}

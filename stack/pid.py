@@ -1,0 +1,78 @@
+"""The PID feedback term u_l of eq. (9), with what a servo engineer expects from LinuxCNC's pid.
+
+    u_l = kv (θ̇d − θ̇) + kp (θd − θ) + ki ∫(θd − θ) dt + FF1 θ̇d          eq. (9) (+ feed-forward)
+
+The errors are taken in the unit ``controller.gain_units`` names (degrees by default: the paper's
+gains only make a working loop on errors in degrees).  Extras: an output limit (``maxoutput``) with a
+``saturated`` flag per joint, conditional integration (the integrator holds while the output is
+saturated in the direction the error pushes), and a bound on the integrator's contribution
+|ki ∫e| (``maxerrorI`` in volts).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stack.jit import njit
+
+
+@njit
+def pid_step(e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float, scale: float,
+             kp: np.ndarray, kv: np.ndarray, ki: np.ndarray, ff1: np.ndarray, i_limit: np.ndarray,
+             out_limit: np.ndarray, conditional: bool, integ: np.ndarray, saturated: np.ndarray,
+             out: np.ndarray) -> None:
+    """One PID update; errors in radians are multiplied by ``scale`` (180/π for degree gains)."""
+    for j in range(out.shape[0]):
+        ep = e_pos[j] * scale
+        u = kp[j] * ep + kv[j] * e_vel[j] * scale + ff1[j] * vel_d[j] * scale
+        if ki[j] > 0.0:
+            pushing_out = saturated[j] != 0 and (ep * out[j] > 0.0)
+            if not (conditional and pushing_out):
+                integ[j] += ep * dt
+                lim = i_limit[j] / ki[j]
+                if integ[j] > lim:
+                    integ[j] = lim
+                elif integ[j] < -lim:
+                    integ[j] = -lim
+            u += ki[j] * integ[j]
+        if u > out_limit[j]:
+            u = out_limit[j]
+            saturated[j] = 1
+        elif u < -out_limit[j]:
+            u = -out_limit[j]
+            saturated[j] = 1
+        else:
+            saturated[j] = 0
+        out[j] = u
+
+
+class PID:
+    """Per-joint PID of eq. (9) over preallocated arrays."""
+
+    def __init__(self, section: dict, gain_units: str) -> None:
+        self.kp = np.asarray(section["kp"], dtype=np.float64)
+        self.kv = np.asarray(section["kv"], dtype=np.float64)
+        self.ki = np.asarray(section["ki"], dtype=np.float64)
+        self.ff1 = np.asarray(section["velocity_feedforward"], dtype=np.float64)
+        self.integrator_limit = np.asarray(section["integrator_limit_V"], dtype=np.float64)
+        self.output_limit = np.asarray(section["output_limit_V"], dtype=np.float64)
+        self.conditional = bool(section["conditional_integration"])
+        self.scale = 180.0 / math.pi if gain_units == "deg" else 1.0
+        n = self.kp.shape[0]
+        self.integrator = np.zeros(n)
+        self.saturated = np.zeros(n, dtype=np.int8)
+        self.output = np.zeros(n)
+
+    def reset(self) -> None:
+        """Clear the integrator and the output (on enable and re-enable)."""
+        self.integrator[:] = 0.0
+        self.saturated[:] = 0
+        self.output[:] = 0.0
+
+    def update(self, e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float) -> np.ndarray:
+        """u_l for the errors θd − θ, θ̇d − θ̇ (radians); returns the output array (updated in place)."""
+        pid_step(e_pos, e_vel, vel_d, dt, self.scale, self.kp, self.kv, self.ki, self.ff1,
+                 self.integrator_limit, self.output_limit, self.conditional, self.integrator,
+                 self.saturated, self.output)
+        return self.output

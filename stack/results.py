@@ -1,0 +1,86 @@
+"""Writing a run's results: ``summary.json``, one time-series CSV per trial, weights, figures.
+
+Layout of ``--out DIR``:
+
+* ``summary.json`` - the schema of DESIGN.md ("Command line and results");
+* ``trial_<k>.csv`` - t_s, then per joint θd, θ (deg), θ̇d, θ̇ estimated (deg/s), u_l, u_n, u (V);
+* ``weights.json`` - the trained network (``stack.weights``), written only by a run that ended
+  without a fault, so a failed run never replaces the last good weights;
+* ``fig7_positions.png`` ... ``fig10_inputs_joint2.png`` - when matplotlib is installed.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from stack.config import config_hash
+from stack.loop import SIGNALS
+from stack.weights import load_weights, save_weights
+
+UNITS = {"theta_d": "deg", "theta": "deg", "theta_dot_d": "deg_s", "theta_dot": "deg_s",
+         "u_l": "V", "u_n": "V", "u": "V"}
+
+
+def csv_header(joints: int) -> list[str]:
+    return ["t_s"] + [f"{name}_{UNITS[name]}_{j + 1}" for name in SIGNALS for j in range(joints)]
+
+
+def to_output_units(record: np.ndarray, joints: int) -> np.ndarray:
+    """Angles and velocities in degrees; volts unchanged."""
+    out = record.copy()
+    out[:, 1:1 + 4 * joints] = np.degrees(out[:, 1:1 + 4 * joints])
+    return out
+
+
+def write_json_atomic(path: Path, doc: dict) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=1, allow_nan=False, default=str)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _clean(value):
+    """Replace NaN/inf by None so summary.json stays strict JSON."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_results(out: Path, runner, summary: dict) -> None:
+    """Write everything a run produced into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    cfg, n = runner.cfg, runner.loop.n
+    decimate = cfg["output"]["decimate"]
+    if cfg["output"]["timeseries"]:
+        header = ",".join(csv_header(n))
+        for rec in runner.trials:
+            data = to_output_units(rec.record[::decimate], n)
+            np.savetxt(out / f"trial_{rec.summary['trial']}.csv", data, delimiter=",", header=header,
+                       comments="", fmt="%.9g")
+    if not runner.faults and runner.trials:
+        net = runner.loop.network
+        save_weights(out / "weights.json", net.W, net.V, shape=net.shape, bias=net.bias,
+                     config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
+        summary["weights"] = "weights.json"
+    if cfg["output"]["figures"] and runner.trials:
+        from stack.figures import write_figures
+        summary["figures"] = write_figures(out, runner.trials, n)
+    write_json_atomic(out / "summary.json", _clean(summary))
+
+
+def resume_weights(runner, path: Path | str) -> None:
+    """Load a weights file into the runner's network (``servostack run --weights FILE``)."""
+    net = runner.loop.network
+    doc = load_weights(path, shape=net.shape, bias=net.bias)
+    net.set_weights(doc["W"], doc["V"])
+    runner.trials_learned = doc["trials_learned"]

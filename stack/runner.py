@@ -1,0 +1,186 @@
+"""The trial runner: trial 0 with the network's output off, then learning trials 1..N.
+
+The desired trajectory is periodic and the trials run back to back on it, so the arm never has to
+be parked and the runner works on any ServoIO (simulated or real).  Before trial 0 a PD-only
+lead-in of ``trials.lead_in_periods`` periods blends from the measured position (at rest) into the
+trajectory with a quintic envelope, so nothing jumps at enable and trial 0 is measured in periodic
+steady state.  Weights are carried from one trial to the next (the paper's "first learning",
+"fourth learning"); the sensitivity sum of eq. (27) restarts with each trial.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from stack.config import config_hash
+from stack.errors import ConfigError
+from stack.loop import ControlLoop, SegmentResult
+from stack.metrics import flattening_trial, trial_metrics
+from stack.pacing import DeadlinePacer
+from stack.servoio import Fault, ServoIO
+from stack.trajectory import Trajectory
+
+Progress = Callable[[str], None]
+
+
+def lead_in(traj: Trajectory, theta0: np.ndarray, ticks: int, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Desired rows for the lead-in: θ0 + s(x)(θd(τ) − θ0), s the quintic smoothstep, τ ∈ [−L, 0)."""
+    length = ticks * period_s
+    tau = (np.arange(ticks) - ticks) * period_s
+    pos, vel, _ = traj.sample(tau)
+    x = ((tau + length) / length)[:, None]
+    s = 10 * x ** 3 - 15 * x ** 4 + 6 * x ** 5
+    ds = (30 * x ** 2 - 60 * x ** 3 + 30 * x ** 4) / length
+    delta = pos - theta0[None, :]
+    return theta0[None, :] + s * delta, ds * delta + s * vel
+
+
+@dataclasses.dataclass
+class TrialRecord:
+    """One trial's outcome: its summary entry and its recorded time series."""
+
+    summary: dict
+    record: np.ndarray
+
+
+class TrialRunner:
+    """Runs the trials of one experiment on one ServoIO and collects their results."""
+
+    def __init__(self, cfg: dict, io: ServoIO, *, realtime: bool = False,
+                 progress: Progress | None = None) -> None:
+        self.cfg = cfg
+        self.io = io
+        self.loop = ControlLoop(cfg, io)
+        self.traj = Trajectory(cfg["trajectory"])
+        self.period_s = self.loop.period_s
+        self.realtime = realtime
+        self.progress = progress or (lambda _msg: None)
+        ticks = cfg["trials"]["periods_per_trial"] * self.traj.period_s / self.period_s
+        self.ticks_per_trial = int(round(ticks))
+        if self.ticks_per_trial < 2:
+            raise ConfigError("a trial must last at least 2 control periods", "trials.periods_per_trial")
+        self.lead_in_ticks = int(round(cfg["trials"]["lead_in_periods"] * self.traj.period_s / self.period_s))
+        self.trials: list[TrialRecord] = []
+        self.faults: list[Fault] = []
+        self.trials_learned = 0
+        self.lead_in_pacing: dict | None = None
+        self.driver_name = cfg["driver"]["name"]
+
+    def _pacer(self, ticks: int) -> DeadlinePacer | None:
+        return DeadlinePacer(self.period_s, ticks) if self.realtime else None
+
+    def run(self, learning_trials: int) -> list[TrialRecord]:
+        """Enable, lead in, run trial 0 (PD only) and ``learning_trials`` learning trials."""
+        loop = self.loop
+        theta0 = loop.start()
+        if not loop.enabled:
+            self.faults.extend(loop.faults)
+            return self.trials
+        if self.lead_in_ticks:
+            self.progress(f"lead-in: {self.lead_in_ticks * self.period_s:.2f} s PD-only from the measured position")
+            pos, vel = lead_in(self.traj, theta0, self.lead_in_ticks, self.period_s)
+            seg = loop.run_segment(pos, vel, nn_output=False, learning=False, pacer=self._pacer(len(pos)))
+            self.lead_in_pacing = seg.pacing
+            if seg.fault is not None:
+                self.faults.append(seg.fault)
+                self.progress(f"lead-in stopped on fault: {seg.fault}")
+                return self.trials
+        for trial in range(learning_trials + 1):
+            learning = trial > 0
+            start = trial * self.ticks_per_trial
+            t = (start + np.arange(self.ticks_per_trial)) * self.period_s
+            pos, vel, _ = self.traj.sample(t)
+            loop.sensitivity.reset()
+            seg = loop.run_segment(pos, vel, nn_output=learning, learning=learning,
+                                   pacer=self._pacer(len(pos)))
+            if learning and seg.ticks:
+                self.trials_learned += 1
+            rec = self._summarise(trial, learning, seg)
+            self.trials.append(rec)
+            s = rec.summary
+            self.progress(f"trial {trial} ({'learning' if learning else 'PD only'}): "
+                          f"rms error {', '.join(f'{v:.4f}' for v in s['rms_position_error_deg'])} deg, "
+                          f"nn share {', '.join(f'{v:.2f}' for v in s['nn_effort_share'])}"
+                          + (f"  FAULT {seg.fault}" if seg.fault else ""))
+            if seg.fault is not None:
+                self.faults.append(seg.fault)
+                break
+        return self.trials
+
+    def _summarise(self, trial: int, learning: bool, seg: SegmentResult) -> TrialRecord:
+        n = self.loop.n
+        summary = {"trial": trial, "learning": learning, "ticks": seg.ticks, "wall_s": seg.wall_s,
+                   **trial_metrics(seg.record, n),
+                   "faults": [seg.fault.as_dict()] if seg.fault is not None else []}
+        if seg.pacing is not None:
+            summary["realtime"] = seg.pacing
+        stats = self.io.stats()
+        if stats:
+            summary["driver_stats"] = stats
+        return TrialRecord(summary, seg.record)
+
+    def summary(self, driver_name: str) -> dict:
+        rms = [t.summary["rms_position_error_deg"] for t in self.trials]
+        out = {"config": self.cfg.get("_source", self.cfg.get("name")), "config_name": self.cfg["name"],
+               "config_hash": config_hash(self.cfg), "driver": driver_name, "period_s": self.period_s,
+               "realtime": self.realtime, "ticks_per_trial": self.ticks_per_trial,
+               "trials": [t.summary for t in self.trials],
+               "learning_flattens_after_trial": flattening_trial(rms),
+               "faults": [f.as_dict() for f in self.faults],
+               "completed": not self.faults}
+        if self.lead_in_pacing is not None:
+            out["lead_in_realtime"] = self.lead_in_pacing
+        return out
+
+
+def build_runner(cfg: dict, io: ServoIO | None = None, *, driver_name: str | None = None,
+                 realtime: bool = False, weights: Path | str | None = None,
+                 progress: Progress | None = None) -> TrialRunner:
+    """Create the driver (by name, through the registry) and the trial runner; load resumed weights."""
+    from drivers.registry import create_driver
+    from stack import results
+
+    name = driver_name or cfg["driver"]["name"]
+    if io is None:
+        io = create_driver(name, cfg["robot"], dict(cfg["driver"]["options"]))
+    runner = TrialRunner(cfg, io, realtime=realtime, progress=progress)
+    runner.driver_name = name
+    if weights is not None:
+        results.resume_weights(runner, weights)
+    return runner
+
+
+def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str | None = None) -> dict:
+    """Run the trials; whatever happens, disable and close the servo and write the results."""
+    from stack import results
+
+    count = runner.cfg["trials"]["count"] if trials is None else trials
+    io = runner.io
+    wall0 = time.perf_counter()
+    try:
+        runner.run(count)
+    finally:
+        try:
+            io.disable()
+        finally:
+            io.close()
+        summary = runner.summary(runner.driver_name)
+        summary["run_wall_s"] = time.perf_counter() - wall0
+        if out_dir is not None:
+            results.write_results(Path(out_dir), runner, summary)
+    return summary
+
+
+def run_experiment(cfg: dict, io: ServoIO | None = None, trials: int | None = None,
+                   out_dir: Path | str | None = None, *, driver_name: str | None = None,
+                   realtime: bool = False, weights: Path | str | None = None,
+                   progress: Progress | None = None) -> dict:
+    """Run an experiment end to end and return its summary (written to ``out_dir`` if given)."""
+    runner = build_runner(cfg, io, driver_name=driver_name, realtime=realtime, weights=weights,
+                          progress=progress)
+    return execute(runner, trials, out_dir)

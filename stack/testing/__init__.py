@@ -1,0 +1,1 @@
+"""Hardware-in-the-loop test support shipped with servostack (pytest plugin, fault injection)."""

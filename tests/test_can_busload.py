@@ -1,0 +1,39 @@
+"""Bus-load arithmetic with worst-case stuffing, and the default set-up's budget."""
+from __future__ import annotations
+
+import pytest
+
+from drivers.can import create
+from drivers.can.busload import WARNING_PCT, cyclic_load, frame_bits
+from stack.config import load_config
+
+ROBOT = load_config("configs/adeptone_xl.yaml")["robot"]
+
+
+@pytest.mark.parametrize("dlc, extended, stuffing, bits", [
+    (8, False, False, 111), (8, False, True, 135), (0, False, False, 47), (0, False, True, 55),
+    (8, True, False, 131), (8, True, True, 160),
+])
+def test_frame_bits_match_the_reference_figures(dlc: int, extended: bool, stuffing: bool, bits: int) -> None:
+    assert frame_bits(dlc, extended, stuffing) == bits
+
+
+def test_stuffing_adds_floor_of_n_minus_one_over_four() -> None:
+    for dlc in range(9):
+        n = 19 + 8 * dlc + 16
+        assert frame_bits(dlc) - frame_bits(dlc, stuffing=False) == (n - 1) // 4
+
+
+def test_default_two_joint_1khz_setup_is_at_most_half_the_bus() -> None:
+    io = create(ROBOT)
+    stats = io.stats()
+    assert stats["bus_load_pct"] <= 50.0
+    assert stats["bus_load_warning"] is False
+    assert stats["bus_load_pct"] == pytest.approx(
+        100 * (frame_bits(2) + 2 * (frame_bits(2) + frame_bits(7)) + 2 * 10 * frame_bits(4) * 1e-3) / 1e3)
+
+
+def test_warning_above_seventy_percent() -> None:
+    slow = cyclic_load(2, 0.001, 500_000)
+    assert slow.load_pct > WARNING_PCT and slow.warning and "WARNING" in slow.describe()
+    assert not cyclic_load(2, 0.001, 1_000_000).warning
