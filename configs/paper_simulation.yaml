@@ -12,6 +12,9 @@ controller:
     kp: [0.6, 0.1]                # P
     kv: [0.8, 0.3]                # P
     ki: [0.0, 0.0]                # P: PD
+  velocity:                       # 2^18 counts/rev: a light low-pass is enough; measured best in
+    kind: lowpass                 # closed loop for this set-up (docs/velocity.md, docs/reproduction.md)
+    cutoff_hz: 100.0
   network:
     hidden: 4                     # P: 4-4-2
     gamma: [0.07, 0.04]           # P: γ_j1, γ_j2

@@ -122,8 +122,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if received:
         return SIGNAL_EXIT.get(signal.Signals(received[0]), 130)
     if summary["faults"]:
-        print(f"stopped on fault: {', '.join(Fault(FaultCode[f['code'].upper()], f['joint'], f['detail']).__str__() for f in summary['faults'])}",
-              file=sys.stderr)
+        print(f"stopped on fault: {'; '.join(f['message'] for f in summary['faults'])}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
 

@@ -19,13 +19,17 @@ from stack.jit import njit
 
 @njit
 def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int) -> None:
-    half = np.int64(1) << np.int64(bits - 1) if bits < 64 else np.int64(0)
+    # d = ((c_k - c_{k-1} + 2^(b-1)) mod 2^b) - 2^(b-1), with the modulo as a bit mask so that no
+    # intermediate needs more than 64 bits (two's-complement wrap-around is harmless under the mask)
+    if bits >= 64:
+        for j in range(counts.shape[0]):
+            total[j] += counts[j] - last[j]
+            last[j] = counts[j]
+        return
+    half = np.int64(1) << np.int64(bits - 1)
+    mask = (half - np.int64(1)) * np.int64(2) + np.int64(1)       # 2^b - 1 without overflow
     for j in range(counts.shape[0]):
-        if bits >= 64:
-            d = counts[j] - last[j]
-        else:
-            span = half << np.int64(1)
-            d = ((counts[j] - last[j] + half) % span) - half
+        d = ((counts[j] - last[j] + half) & mask) - half
         total[j] += d
         last[j] = counts[j]
 
@@ -57,7 +61,7 @@ class EncoderDecoder:
             c = np.asarray(counts, dtype=np.int64)
             if self.bits < 64:
                 half = 1 << (self.bits - 1)
-                c = ((c + half) % (1 << self.bits)) - half
+                c = ((c + half) & ((1 << self.bits) - 1)) - half
             self._offset[:] = c * self.rad_per_count
         else:
             self._offset[:] = theta0

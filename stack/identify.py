@@ -75,6 +75,8 @@ class _Bench:
         self.kv = np.asarray(ctl["pid"]["kv"], dtype=np.float64) * scale       # V/(rad/s)
         self.limit = np.minimum(np.asarray(spec.volt_limit, dtype=np.float64),
                                 np.asarray(cfg["robot"]["volt_limit_V"], dtype=np.float64))
+        dyn = cfg["robot"]["dynamics"]
+        self.dynamics = (dyn["a1_kgm2"], dyn["a2_kgm2"], dyn["a3_kgm2"])
         self.theta = np.zeros(self.n)
         self.velocity = np.zeros(self.n)       # detection estimate (slow, smooth)
         self.pd_velocity = np.zeros(self.n)    # PD estimate (the configured estimator)
@@ -117,6 +119,13 @@ class _Bench:
         dt = dt if dt > 0 else self.period
         self.velocity[:] = self.estimator.update(self.theta, dt)
         self.pd_velocity[:] = self.pd_estimator.update(self.theta, dt)
+
+    def coupling(self, joint: int) -> float:
+        """M_jk / M_jj of the nominal two-link model at the present angles (k the other joint)."""
+        a1, a2, a3 = self.dynamics
+        c2 = math.cos(self.theta[1])
+        m11, m12, m22 = a1 + 2.0 * a3 * c2, a2 + a3 * c2, a2
+        return m12 / m11 if joint == 0 else m12 / m22
 
     def pd(self, j: int, target: float, target_vel: float) -> float:
         return self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
@@ -199,8 +208,16 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
         bench.tick()
         if k * p >= BAND_SKIP_S:
             times.append(bench.time)
-            angles.append(bench.theta[joint])
-    acc, vel = _acceleration(np.asarray(times), np.asarray(angles))
+            angles.append(bench.theta.copy())
+    t = np.asarray(times)
+    q = np.asarray(angles)
+    acc, vel = _acceleration(t, q[:, joint])
+    if bench.n == 2:
+        # the held joint is not rigid: add its acceleration through the inertia coupling, so that
+        # acc = (M θ̈)_j / M_jj, which is what the joint's voltage and friction act on (eq. (1))
+        other = 1 - joint
+        acc_other, _ = _acceleration(t, q[:, other])
+        acc += bench.coupling(joint) * acc_other
     bench.move(joint, home, settle_s=0.2)
     if direction * vel <= 0.0:       # stopped or reversed inside the window: not a valid point
         return math.nan

@@ -10,6 +10,7 @@ frozen).  Data flows one way through a tick; all buffers are allocated once.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import math
 import time
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from stack.deadzone import DeadZoneCompensator
 from stack.encoder import EncoderDecoder
+from stack.errors import DriveError
 from stack.jit import njit
 from stack.model import NominalModel
 from stack.network import NeuralController
@@ -107,6 +109,7 @@ class ControlLoop:
         self.enabled = False
         self.learning_frozen = False
         self.stop_requested: Fault | None = None
+        self.estop_latched = False
         self.faults: list[Fault] = []
         self._last_time = 0.0
 
@@ -121,7 +124,10 @@ class ControlLoop:
         """Enable (or re-enable) and re-sync: encoder, estimator, integrators and sensitivity.
 
         Returns the measured angles, from which the caller plans (nothing jumps on re-enable).
+        Refused (DriveError) while an e-stop is latched: call :meth:`clear_estop` first.
         """
+        if self.estop_latched:
+            raise DriveError("e-stop is latched: clear it (clear_estop) before enabling")
         self.io.enable()
         fb = self.io.read()
         if fb.fault is not None:
@@ -157,7 +163,19 @@ class ControlLoop:
         self.stop_requested = fault
 
     def estop(self) -> None:
+        """Emergency stop: the next tick faults to the safe state, and enabling is refused until
+        :meth:`clear_estop` is called."""
+        self.estop_latched = True
         self.request_stop(Fault(FaultCode.ESTOP, None, "e-stop"))
+
+    def clear_estop(self) -> None:
+        self.estop_latched = False
+        if self.stop_requested is not None and self.stop_requested.code == FaultCode.ESTOP:
+            self.stop_requested = None
+
+    def unfreeze_learning(self) -> None:
+        """Allow learning again after a fault was understood and cleared (explicit, never automatic)."""
+        self.learning_frozen = False
 
     # ------------------------------------------------------------------ the tick
 
@@ -183,11 +201,15 @@ class ControlLoop:
         e_pos, e_vel, vd_now = e[:n], e[n:], qd[n:]
         u_net = net.output
         W, V, wmax = net.W, net.V, sup.weight_norm_max
+        limits, where, budget, volt_limit = sup.limits, sup.where, sup.nn_budget, sup.volt_limit
         period, error_input = self.period_s, self.error_input
         last_t = self._last_time
         fault: Fault | None = None
         k = 0
-        if pacer is not None:
+        gc_was_enabled = gc.isenabled()
+        if pacer is not None:          # no collector pauses inside a paced segment
+            gc.collect()
+            gc.disable()
             pacer.start()
         wall0 = time.perf_counter()
         for k in range(ticks):
@@ -210,8 +232,7 @@ class ControlLoop:
             if nn_output:
                 fwd()                                                     # eq. (10)
                 u_n[:] = u_net
-            code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, sup.pos_lo, sup.pos_hi,
-                               sup.vel_max, sup.fe_min, sup.fe_per_speed, sup.where)
+            code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
             if code:
                 fault = Fault(sup.fault_code(code), int(sup.where[0]), "")
                 break
@@ -220,14 +241,16 @@ class ControlLoop:
                 if not project_weights(W, V, wmax):
                     fault = Fault(FaultCode.NON_FINITE, None, "network weights not finite")
                     break
-            limit_outputs(u_l, u_n, nn_output, sup.nn_budget, u_sum)     # eq. (8), budget
+            limit_outputs(u_l, u_n, nn_output, budget, u_sum)            # eq. (8), budget
             comp(u_sum, u)                                                # compensate
-            clip_voltage(u, sup.volt_limit)                               # limit
+            clip_voltage(u, volt_limit)                                   # limit
             write(u)                                                      # write
             record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
         else:
             k = ticks
         wall = time.perf_counter() - wall0
+        if gc_was_enabled:
+            gc.enable()
         self._last_time = last_t
         self.tick += k
         if fault is not None:

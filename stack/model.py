@@ -49,6 +49,7 @@ class NominalModel:
         k = np.asarray(robot["actuator"]["torque_per_volt_Nm_per_V"], dtype=np.float64)
         self.k = k * (1.0 + np.asarray(model_error["torque_per_volt"], dtype=np.float64))
         self.coupled = bool(coupled)
+        self.params = np.array([self.a1, self.a2, self.a3])
         self.out = np.zeros((2, 2))
 
     def inverse(self, theta: np.ndarray) -> np.ndarray:

@@ -17,12 +17,20 @@ import numpy as np
 from stack.jit import njit
 
 
+# rows of the packed gain matrix
+KP, KV, KI, FF1, I_LIMIT, OUT_LIMIT = range(6)
+
+
 @njit
 def pid_step(e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float, scale: float,
-             kp: np.ndarray, kv: np.ndarray, ki: np.ndarray, ff1: np.ndarray, i_limit: np.ndarray,
-             out_limit: np.ndarray, conditional: bool, integ: np.ndarray, saturated: np.ndarray,
+             gains: np.ndarray, conditional: bool, integ: np.ndarray, saturated: np.ndarray,
              out: np.ndarray) -> None:
-    """One PID update; errors in radians are multiplied by ``scale`` (180/π for degree gains)."""
+    """One PID update; errors in radians are multiplied by ``scale`` (180/π for degree gains).
+
+    ``gains`` rows: kp, kv, ki, FF1, integrator limit (V), output limit (V); one column per joint.
+    """
+    kp, kv, ki, ff1 = gains[KP], gains[KV], gains[KI], gains[FF1]
+    i_limit, out_limit = gains[I_LIMIT], gains[OUT_LIMIT]
     for j in range(out.shape[0]):
         ep = e_pos[j] * scale
         u = kp[j] * ep + kv[j] * e_vel[j] * scale + ff1[j] * vel_d[j] * scale
@@ -51,15 +59,12 @@ class PID:
     """Per-joint PID of eq. (9) over preallocated arrays."""
 
     def __init__(self, section: dict, gain_units: str) -> None:
-        self.kp = np.asarray(section["kp"], dtype=np.float64)
-        self.kv = np.asarray(section["kv"], dtype=np.float64)
-        self.ki = np.asarray(section["ki"], dtype=np.float64)
-        self.ff1 = np.asarray(section["velocity_feedforward"], dtype=np.float64)
-        self.integrator_limit = np.asarray(section["integrator_limit_V"], dtype=np.float64)
-        self.output_limit = np.asarray(section["output_limit_V"], dtype=np.float64)
+        self.gains = np.array([section["kp"], section["kv"], section["ki"], section["velocity_feedforward"],
+                               section["integrator_limit_V"], section["output_limit_V"]], dtype=np.float64)
+        self.kp, self.kv, self.ki = self.gains[KP], self.gains[KV], self.gains[KI]
         self.conditional = bool(section["conditional_integration"])
         self.scale = 180.0 / math.pi if gain_units == "deg" else 1.0
-        n = self.kp.shape[0]
+        n = self.gains.shape[1]
         self.integrator = np.zeros(n)
         self.saturated = np.zeros(n, dtype=np.int8)
         self.output = np.zeros(n)
@@ -72,7 +77,6 @@ class PID:
 
     def update(self, e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float) -> np.ndarray:
         """u_l for the errors θd − θ, θ̇d − θ̇ (radians); returns the output array (updated in place)."""
-        pid_step(e_pos, e_vel, vel_d, dt, self.scale, self.kp, self.kv, self.ki, self.ff1,
-                 self.integrator_limit, self.output_limit, self.conditional, self.integrator,
+        pid_step(e_pos, e_vel, vel_d, dt, self.scale, self.gains, self.conditional, self.integrator,
                  self.saturated, self.output)
         return self.output

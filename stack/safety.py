@@ -41,11 +41,20 @@ _CODES = {1: FaultCode.NON_FINITE, 2: FaultCode.POSITION_LIMIT, 3: FaultCode.VEL
           4: FaultCode.FOLLOWING_ERROR}
 
 
+# rows of the packed limit matrix
+POS_LO, POS_HI, VEL_MAX, FE_MIN, FE_PER_SPEED = range(5)
+
+
 @njit
 def check_state(theta: np.ndarray, vel: np.ndarray, e_pos: np.ndarray, vel_d: np.ndarray,
-                u_l: np.ndarray, u_n: np.ndarray, pos_lo: np.ndarray, pos_hi: np.ndarray,
-                vel_max: np.ndarray, fe_min: np.ndarray, fe_per_speed: float, where: np.ndarray) -> int:
-    """The checks 1-3 above.  Returns 0 or a fault number; ``where[0]`` is the joint."""
+                u_l: np.ndarray, u_n: np.ndarray, limits: np.ndarray, where: np.ndarray) -> int:
+    """The checks 1-3 above.  Returns 0 or a fault number; ``where[0]`` is the joint.
+
+    ``limits`` rows: soft position low / high (rad), velocity limit (rad/s), following-error floor
+    (rad) and its growth per unit of demanded speed (s); one column per joint.
+    """
+    pos_lo, pos_hi, vel_max, fe_min = limits[POS_LO], limits[POS_HI], limits[VEL_MAX], limits[FE_MIN]
+    fe_per_speed = limits[FE_PER_SPEED]
     for j in range(theta.shape[0]):
         if not (np.isfinite(theta[j]) and np.isfinite(vel[j]) and np.isfinite(u_l[j])
                 and np.isfinite(u_n[j])):
@@ -58,7 +67,7 @@ def check_state(theta: np.ndarray, vel: np.ndarray, e_pos: np.ndarray, vel_d: np
         if abs(vel[j]) > vel_max[j]:
             where[0] = j
             return 3
-        if abs(e_pos[j]) > fe_min[j] + fe_per_speed * abs(vel_d[j]):
+        if abs(e_pos[j]) > fe_min[j] + fe_per_speed[j] * abs(vel_d[j]):
             where[0] = j
             return 4
     return 0
@@ -122,6 +131,8 @@ class SafetySupervisor:
         self.volt_limit = np.asarray(volt_limit, dtype=np.float64)
         self.nn_budget = self.volt_limit * float(section["nn_budget_fraction"])
         self.weight_norm_max = float(section["weight_norm_max"])
+        self.limits = np.array([self.pos_lo, self.pos_hi, self.vel_max, self.fe_min,
+                                np.full(len(self.fe_min), self.fe_per_speed)])
         self.where = np.zeros(1, dtype=np.int64)
 
     @staticmethod

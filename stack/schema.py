@@ -114,9 +114,9 @@ SENSITIVITY = Tagged({
     # eq. (27): b = ∂q/∂u_n ≈ Σ (t_i - t_{i-1}) B(θ_i)
     "literal": Mapping({}),                                   # sum from the trial's start: grows as t·B
     "one_step": Mapping({}),                                  # b = Δt·B
-    "window": Mapping({"window_s": Number(0.2, positive=True)}),   # sum over the last window_s
-    "window_position": Mapping({"window_s": Number(0.2, positive=True)}),  # + position block w²/2·L̄⁻¹
-}, "window")
+    "window": Mapping({"window_s": Number(0.25, positive=True)}),   # sum over the last window_s
+    "window_position": Mapping({"window_s": Number(0.25, positive=True)}),  # + position block w²/2·L̄⁻¹
+}, "window_position")
 
 MODEL_ERROR = Mapping({
     # relative errors of the nominal model L̄ = M/K used by the learning law (0.3 = +30 %)

@@ -50,16 +50,18 @@ class Fault:
     """A fault reported by a driver or raised by the core's safety supervisor."""
 
     code: FaultCode
-    joint: int | None = None
+    joint: int | None = None          # 0-based joint index, None for the whole drive
     detail: str = ""
 
     def __str__(self) -> str:
-        where = f" joint {self.joint}" if self.joint is not None else ""
+        where = f" joint {self.joint + 1}" if self.joint is not None else ""
         text = f": {self.detail}" if self.detail else ""
         return f"{self.code.name.lower()}{where}{text}"
 
     def as_dict(self) -> dict:
-        return {"code": self.code.name.lower(), "joint": self.joint, "detail": self.detail}
+        """For summary.json: ``joint`` is numbered from 1 as in the paper (null: the whole drive)."""
+        return {"code": self.code.name.lower(), "joint": None if self.joint is None else self.joint + 1,
+                "detail": self.detail, "message": str(self)}
 
 
 @dataclasses.dataclass(frozen=True)

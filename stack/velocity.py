@@ -65,7 +65,7 @@ SCHEMA = Tagged({
                                                   doc="ω: kp = 2ω, ki = ω²; needs T·kp < 1")}),
     "kalman": Mapping({
         "model": Choice(["constant_acceleration", "constant_velocity"], "constant_acceleration"),
-        "process_psd": Number(1000.0, positive=True,
+        "process_psd": Number(10000.0, positive=True,
                               doc="spectral density of the white jerk (rad²/s⁵, constant_acceleration) "
                                   "or white acceleration (rad²/s³, constant_velocity)"),
         "measurement_noise_counts": Number(0.29, positive=True, doc="RMS; 1/√12 for pure quantization"),

@@ -1,13 +1,16 @@
 """Bus-load arithmetic with worst-case stuffing, and the default set-up's budget."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from drivers.can import create
 from drivers.can.busload import WARNING_PCT, cyclic_load, frame_bits
 from stack.config import load_config
 
-ROBOT = load_config("configs/adeptone_xl.yaml")["robot"]
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = load_config(ROOT / "configs/adeptone_xl.yaml")["robot"]
 
 
 @pytest.mark.parametrize("dlc, extended, stuffing, bits", [

@@ -1,6 +1,8 @@
 """CanServoIO over python-can's virtual bus with the simulated drive in process (lockstep)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import itertools
 import subprocess
 import sys
@@ -9,6 +11,7 @@ import can
 import cantools
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from drivers.can import create
 from drivers.can.protocol import SYNC_ID, Command, arbitration_id, dbc_path
@@ -17,7 +20,8 @@ from stack.config import load_config
 from stack.errors import BusError, ConfigError, DriveError
 from stack.servoio import FaultCode
 
-ROBOT = load_config("configs/adeptone_xl.yaml")["robot"]
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = load_config(ROOT / "configs/adeptone_xl.yaml")["robot"]
 _channels = itertools.count()
 
 
@@ -222,3 +226,60 @@ def test_log_file_decodes_completely_against_the_dbc(channel: str, tmp_path) -> 
                          input=path.read_text(), capture_output=True, text=True, check=True).stdout
     lines = out.splitlines()
     assert len(lines) == len(frames) and not any("Unknown frame id" in line for line in lines)
+
+
+def test_realtime_mode_with_the_drive_on_its_own_thread_gives_the_same_counts(channel: str) -> None:
+    io = create(ROBOT, channel=channel, realtime=True, feedback_timeout_s=1.0, seed=4)
+    sim = create_sim(ROBOT, seed=4)
+    with io, sim:
+        assert io.drive is not None and io._drive_thread is not None
+        io.enable()
+        sim.enable()
+        _run_pair(io, sim, _volts(9, 200))
+    assert io.drive is None and io.bus is None      # closed: thread stopped, buses shut down
+
+
+def test_close_is_idempotent_and_a_reopen_checks_presence_again(channel: str) -> None:
+    io = create(ROBOT, channel=channel, presence_timeout_s=0.05)
+    io.open()
+    io.enable()
+    io.close()
+    io.close()
+    io.disable()                                    # safe after close too
+    io.options["simulated_drive"] = False           # nobody answers the second time
+    with pytest.raises(DriveError, match="no heartbeat"):
+        io.open()
+    io.close()
+
+
+_arbitrary_frames = st.lists(st.tuples(st.integers(0, (1 << 29) - 1), st.binary(max_size=8), st.booleans()),
+                             max_size=12)
+
+
+@pytest.fixture(scope="module")
+def live_io():
+    name = f"test-can-servo-fuzz-{next(_channels)}"
+    io = create(ROBOT, channel=name, feedback_timeout_s=0.0005)
+    rogue = can.Bus(interface="virtual", channel=name, ignore_config=True)
+    io.open()
+    io.enable()
+    yield io, rogue
+    rogue.shutdown()
+    io.close()
+
+
+@settings(max_examples=150, deadline=None)
+@given(frames=_arbitrary_frames)
+def test_arbitrary_frames_never_crash_the_controller(live_io, frames) -> None:
+    io, rogue = live_io
+    before = io.stats()["frames_received"]
+    for frame_id, data, extended in frames:
+        if not extended:
+            frame_id &= 0x7FF
+        rogue.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=extended))
+    for _ in range(2):            # the rogue frames queue ahead of the next tick's feedback
+        fb = io.read()
+        io.write(np.zeros(2))
+    fb = io.read()
+    assert io.stats()["frames_received"] >= before + len(frames)
+    assert fb.counts.dtype == np.int64 and fb.time_s > 0.0

@@ -37,9 +37,9 @@ ESTIMATORS: list[tuple[str, dict]] = [
     ("pll 60 rad/s", {"kind": "pll", "bandwidth_rad_s": 60.0}),
     ("kalman CV q=5", {"kind": "kalman", "model": "constant_velocity", "process_psd": 5.0}),
     ("kalman CV q=50", {"kind": "kalman", "model": "constant_velocity", "process_psd": 50.0}),
-    ("kalman CA q=30", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 30.0}),
-    ("kalman CA q=100 (default)", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 100.0}),
-    ("kalman CA q=1000", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 1000.0}),
+    ("kalman CA q=1e3", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 1e3}),
+    ("kalman CA q=1e4 (default)", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 1e4}),
+    ("kalman CA q=1e5", {"kind": "kalman", "model": "constant_acceleration", "process_psd": 1e5}),
     ("foaw N=16", {"kind": "foaw", "max_window": 16, "noise_bound_counts": 1.0}),
     ("foaw N=32", {"kind": "foaw", "max_window": 32, "noise_bound_counts": 1.0}),
 ]
@@ -83,11 +83,11 @@ def rms(x: np.ndarray) -> float:
 
 
 def lag_s(estimate: np.ndarray, true_v: np.ndarray) -> float:
-    """Delay τ (s) minimising RMS(v̂(t) − v(t − τ)), searched on a 0.05 ms grid up to 10 ms."""
+    """Delay τ (s) minimising RMS(v̂(t) − v(t − τ)), searched on a 0.05 ms grid up to 25 ms."""
     t = np.arange(true_v.shape[0]) * PERIOD_S
     k0 = int(SETTLE_S / PERIOD_S)
     best, best_tau = math.inf, 0.0
-    for tau in np.arange(-0.002, 0.010, 0.00005):
+    for tau in np.arange(-0.002, 0.025, 0.00005):
         shifted = np.interp(t - tau, t, true_v)
         err = rms(estimate[k0:] - shifted[k0:])
         if err < best:
@@ -124,20 +124,33 @@ def accuracy(section: dict, counts_per_rev: int, seed: int = 0) -> dict:
     return out
 
 
-def closed_loop(section: dict) -> list[float] | None:
+def closed_loop(section: dict, counts_per_rev: int) -> list[float] | None:
     """Last-trial RMS position error (deg, per joint) of the paper simulation with this estimator."""
     try:
+        import stack.loop
         from stack.config import load_config
         from stack.runner import run_experiment
     except ImportError:
         return None
+    import functools
+    import warnings
     from pathlib import Path
+    # until the loop passes the encoder resolution to make_estimator itself
+    stack.loop.make_estimator = functools.partial(make_estimator,
+                                                  rad_per_count=[2.0 * math.pi / counts_per_rev] * 2)
     root = Path(__file__).resolve().parents[1]
-    sets = [f"controller.velocity={_yaml_inline(section)}", "output.timeseries=false",
-            "output.figures=false"]
-    cfg = load_config(root / "configs" / "paper_simulation.yaml", sets)
-    summary = run_experiment(cfg)
-    return [list(t["rms_position_error_deg"]) for t in summary["trials"]][-1]
+    sets = ["controller.velocity={kind: backward_difference}",   # clears paper_simulation's keys
+            f"robot.encoder.counts_per_rev=[{counts_per_rev}, {counts_per_rev}]",
+            "output.timeseries=false", "output.figures=false"]
+    raw_cfg = load_config(root / "configs" / "paper_simulation.yaml", sets)
+    raw_cfg["controller"]["velocity"] = resolved(section, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        summary = run_experiment(raw_cfg)
+    trials = summary["trials"]
+    if len(trials) < raw_cfg["trials"]["count"] + 1:
+        return [math.nan, math.nan]                      # stopped on a fault
+    return list(trials[-1]["rms_position_error_deg"])
 
 
 def _yaml_inline(section: dict) -> str:
@@ -154,9 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     head = ("| estimator | 4096: low °/s | 4096: high °/s | 4096: lag ms | 2^18: low °/s | "
             "2^18: high °/s | 2^18: lag ms | ns/update (2 joints) |")
     if args.closed_loop:
-        head += " closed-loop last-trial RMS ° (j1, j2) |"
+        head += " closed loop 2^18: trial-4 RMS ° | closed loop 4096: trial-4 RMS ° |"
     print(head)
-    print("|" + "---|" * head.count("|")[:-1] if False else "|" + "---|" * (head.count("|") - 1))
+    print("|" + "---|" * (head.count("|") - 1))
     for label, section in rows:
         lo = accuracy(section, 4096)
         hi = accuracy(section, 262144)
@@ -164,8 +177,9 @@ def main(argv: list[str] | None = None) -> int:
         line = (f"| {label} | {lo['rms_low_deg_s']:.2f} | {lo['rms_high_deg_s']:.2f} | {lo['lag_ms']:.2f} | "
                 f"{hi['rms_low_deg_s']:.3f} | {hi['rms_high_deg_s']:.3f} | {hi['lag_ms']:.2f} | {cost:.0f} |")
         if args.closed_loop:
-            cl = closed_loop(section)
-            line += " n/a |" if cl is None else f" {cl[0]:.3f}, {cl[1]:.3f} |"
+            for cpr in (262144, 4096):
+                cl = closed_loop(section, cpr)
+                line += " n/a |" if cl is None else f" {cl[0]:.3f}, {cl[1]:.3f} |"
         print(line, flush=True)
     return 0
 

@@ -25,7 +25,7 @@ import can
 import numpy as np
 
 from drivers.can import codec
-from drivers.can.bus import open_bus
+from drivers.can.bus import Frame, open_bus
 from drivers.can.busload import cyclic_load
 from drivers.can.log import CanLog
 from drivers.can.protocol import (SYNC_ID, TICK_MODULUS, STATUS_FAULT, STATUS_STATE_MASK, Command,
@@ -73,9 +73,9 @@ class CanServoIO(ServoIO):
         self._dac_counts = np.zeros(n, dtype=np.int64)
         self._volts = np.zeros(n)
         self._zero = np.zeros(n)
-        self._command = [can.Message(arbitration_id=arbitration_id(node, Command.COMMAND),
+        self._command = [Frame(arbitration_id=arbitration_id(node, Command.COMMAND),
                                      is_extended_id=False, data=bytearray(2)) for node in self.node_ids]
-        self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=bytearray(2))
+        self._sync = Frame(arbitration_id=SYNC_ID, is_extended_id=False, data=bytearray(2))
         self._rx: dict[int, tuple[int, int]] = {}
         for joint, node in enumerate(self.node_ids):
             self._rx[arbitration_id(node, Command.FEEDBACK)] = (_FEEDBACK, joint)
@@ -92,6 +92,7 @@ class CanServoIO(ServoIO):
         if self.opened:
             return
         opts = self.options
+        self._reset_session()
         self.bus = open_bus(opts["interface"], opts["channel"], opts["bitrate"])
         try:
             if opts["log_file"]:
@@ -112,6 +113,17 @@ class CanServoIO(ServoIO):
         except BaseException:
             self._release()
             raise
+
+    def _reset_session(self) -> None:
+        """Forget everything heard from the drives (a re-open starts from scratch)."""
+        n = len(self.node_ids)
+        self._heard = [False] * n
+        self._drive_state = [DriveState.BOOT] * n
+        self._drive_fault = [FaultCode.NONE] * n
+        self._got_tick = [-1] * n
+        self._last_echo = [-1] * n
+        self._missed = [0] * n
+        self.fault = None
 
     def _start_simulated_drive(self) -> None:
         opts = self.options
@@ -138,7 +150,7 @@ class CanServoIO(ServoIO):
             if self._drive_state[joint] is DriveState.FAULT:
                 self._send_control(node, Command.CLEAR_FAULT)
             if requested is not None:
-                msg = can.Message(arbitration_id=arbitration_id(node, Command.SET_WATCHDOG),
+                msg = Frame(arbitration_id=arbitration_id(node, Command.SET_WATCHDOG),
                                   is_extended_id=False, data=codec.WATCHDOG.pack(int(round(requested * 1000))))
                 self._send_checked(msg)
             else:
@@ -176,9 +188,8 @@ class CanServoIO(ServoIO):
             return
         for joint, node in enumerate(self.node_ids):
             codec.COMMAND.pack_into(self._command[joint].data, 0, 0)
-            self._send(self._command[joint], retries=0)
-            self._send(can.Message(arbitration_id=arbitration_id(node, Command.DISABLE), is_extended_id=False),
-                       retries=0)
+            self._send(self._command[joint])
+            self._send(Frame(arbitration_id=arbitration_id(node, Command.DISABLE), is_extended_id=False))
         if self._service is not None:
             self._service()
 
@@ -408,7 +419,7 @@ class CanServoIO(ServoIO):
             self._service()
 
     def _send_control(self, node: int, command: Command) -> None:
-        self._send_checked(can.Message(arbitration_id=arbitration_id(node, command), is_extended_id=False))
+        self._send_checked(Frame(arbitration_id=arbitration_id(node, command), is_extended_id=False))
 
     # ------------------------------------------------------------------ figures
 

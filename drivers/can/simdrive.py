@@ -30,7 +30,7 @@ import can
 import numpy as np
 
 from drivers.can import codec
-from drivers.can.bus import open_bus
+from drivers.can.bus import Frame, open_bus
 from drivers.can.options import validate as validate_options
 from drivers.can.protocol import (BROADCAST_NODE, ESTOP_ALL_ID, MAX_SYNC_GAP, SYNC_ID, TICK_MODULUS,
                                   Command, DriveState, arbitration_id, status_byte)
@@ -57,6 +57,7 @@ class SimulatedDrive:
         except ValueError as exc:
             raise ConfigError(str(exc), "driver.options.substeps") from None
         self.period_s = self.plant.period_s
+        self._warm_up(robot, substeps)
         dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
         self._mid, self._lsb, self._lo, self._hi = dac.mid, dac.lsb, dac.lo_count, dac.hi_count
         n = len(self.node_ids)
@@ -68,6 +69,7 @@ class SimulatedDrive:
         self._since_command_s = [0.0] * n
         self._last_command_wall = [0.0] * n
         self._fresh = [False] * n
+        self._armed = [False] * n                  # the watchdog runs from the first COMMAND after ENABLE
         self._counts = np.zeros(n, dtype=np.int64)
         self._last_tick: int | None = None
         self._heartbeat_ticks = max(1, int(round(HEARTBEAT_PERIOD_S / self.period_s)))
@@ -87,7 +89,14 @@ class SimulatedDrive:
 
     @staticmethod
     def _message(arbitration: int, dlc: int) -> can.Message:
-        return can.Message(arbitration_id=arbitration, is_extended_id=False, data=bytearray(dlc))
+        return Frame(arbitration_id=arbitration, is_extended_id=False, data=bytearray(dlc))
+
+    @staticmethod
+    def _warm_up(robot: dict, substeps: int) -> None:
+        """Load the compiled plant kernels now, not on the first SYNC (a stall there trips watchdogs)."""
+        scratch = AdeptPlant(robot, substeps)
+        scratch.step(np.zeros(2))
+        scratch.read_counts(np.zeros(2, dtype=np.int64))
 
     def _build_dispatch(self) -> None:
         per_node = {Command.COMMAND: self._on_command, Command.ENABLE: self._on_enable,
@@ -134,7 +143,7 @@ class SimulatedDrive:
     def check_clocks(self, now: float) -> None:
         """Wall-clock duties: trip the command watchdog of silent controllers, 10 Hz heartbeats."""
         for joint in range(len(self.node_ids)):
-            if (self.state[joint] is DriveState.ENABLED and self.watchdog_ms[joint] > 0
+            if (self.state[joint] is DriveState.ENABLED and self._armed[joint] and self.watchdog_ms[joint] > 0
                     and now - self._last_command_wall[joint] > self.watchdog_ms[joint] * 1e-3):
                 self._trip(joint, FaultCode.WATCHDOG)
         if now >= self._next_heartbeat_wall:
@@ -202,7 +211,7 @@ class SimulatedDrive:
         period = self.period_s
         volts = self.applied_volts
         for joint in range(len(self.node_ids)):
-            if self.state[joint] is DriveState.ENABLED:
+            if self.state[joint] is DriveState.ENABLED and self._armed[joint]:
                 limit_s = self.watchdog_ms[joint] * 1e-3
                 if limit_s > 0.0 and self._since_command_s[joint] + period > limit_s + 1e-9:
                     self._trip(joint, FaultCode.WATCHDOG)
@@ -222,6 +231,7 @@ class SimulatedDrive:
             self._trip(joint, FaultCode.OVER_VOLTAGE)
             return
         self.command_counts[joint] = counts
+        self._armed[joint] = True
         self._since_command_s[joint] = 0.0
         if self.wall_clock:
             self._last_command_wall[joint] = time.monotonic()
@@ -232,6 +242,7 @@ class SimulatedDrive:
         if self.state[joint] is DriveState.DISABLED:
             self.state[joint] = DriveState.ENABLED
             self.command_counts[joint] = 0              # the output starts at 0 V
+            self._armed[joint] = False
             self._since_command_s[joint] = 0.0
             self._last_command_wall[joint] = time.monotonic()
         self._send_heartbeat(joint)                     # acknowledges (or shows the refusal)

@@ -57,7 +57,7 @@ def dead_band(u: float, br: float, bl: float, mr: float, ml: float) -> float:
 
 
 @njit
-def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, dx: np.ndarray) -> None:
+def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, dx: np.ndarray) -> None:
     # x = [θ1, θ2, θ̇1, θ̇2, τ1, τ2]
     c2 = math.cos(x[1])
     s2 = math.sin(x[1])
@@ -68,7 +68,6 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, dx: np.ndarray) ->
     w1, w2 = x[2], x[3]
     h1 = -a3 * s2 * (2.0 * w1 * w2 + w2 * w2)
     h2 = a3 * s2 * w1 * w1
-    rhs = np.empty(2)
     for j in range(2):
         w = x[2 + j]
         fric = (p[P_DC + j] + p[P_DS + j] * math.exp(-(w / p[P_VS + j]) ** 2)) * math.tanh(w / p[P_EPS + j])
@@ -88,23 +87,25 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, dx: np.ndarray) ->
 @njit
 def step_plant(p: np.ndarray, u: np.ndarray, x: np.ndarray, period: float, substeps: int,
                work: np.ndarray) -> None:
-    """Advance state ``x`` by one control period under the held voltage ``u`` (RK4 sub-steps)."""
-    v = np.empty(2)
+    """Advance state ``x`` by one control period under the held voltage ``u`` (RK4 sub-steps).
+
+    ``work`` is a (6, 6) scratch array: four RK4 stages, a trial state, the dead-banded voltage."""
+    v, rhs = work[5, 0:2], work[5, 2:4]
     for j in range(2):
         v[j] = dead_band(u[j], p[P_BR + j], p[P_BL + j], p[P_MR + j], p[P_ML + j])
     h = period / substeps
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     for _ in range(substeps):
-        _derivatives(p, v, x, k1)
+        _derivatives(p, v, x, rhs, k1)
         for i in range(6):
             xt[i] = x[i] + 0.5 * h * k1[i]
-        _derivatives(p, v, xt, k2)
+        _derivatives(p, v, xt, rhs, k2)
         for i in range(6):
             xt[i] = x[i] + 0.5 * h * k2[i]
-        _derivatives(p, v, xt, k3)
+        _derivatives(p, v, xt, rhs, k3)
         for i in range(6):
             xt[i] = x[i] + h * k3[i]
-        _derivatives(p, v, xt, k4)
+        _derivatives(p, v, xt, rhs, k4)
         for i in range(6):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     # with T_e = 0 the torque follows the voltage at once (algebraic electrical equation)
@@ -141,7 +142,7 @@ class AdeptPlant:
         self.noise_counts = float(noise_counts)
         self._rng = np.random.default_rng(seed)
         self._noise = np.zeros(2)
-        self._work = np.zeros((5, 6))
+        self._work = np.zeros((6, 6))
         self.x = np.zeros(6)
         self.initial = np.radians(initial_deg) if initial_deg is not None else np.zeros(2)
         self.ticks = 0

@@ -4,13 +4,25 @@ Adapter authors get these fixtures in their own test suites just by installing s
 
 * ``servostack_config`` - a loader: ``servostack_config(path=None, *overrides)`` returns a validated
   config (default: the paper simulation);
-* ``sim_servo`` - an opened-and-closed :class:`drivers.sim.SimServoIO` for the default robot;
+* ``sim_servo`` - a :class:`drivers.sim.SimServoIO` for the default robot (disabled and closed after);
+* ``can_servo`` - a factory ``can_servo(**options)`` for a :class:`drivers.can.CanServoIO` talking to a
+  simulated drive on python-can's ``virtual`` bus (a fresh channel per call, so tests never share a
+  bus); the test is skipped, with the reason, when the CAN driver cannot be imported;
+* ``fault_injector`` - a factory ``fault_injector(io=None, plan=None, seed=0, **plan_fields)``
+  wrapping any ServoIO (default: a new simulated servo) in a seeded
+  :class:`stack.testing.faults.FaultInjectingServoIO`;
+* ``control_loop`` - a factory ``control_loop(io, cfg=None)`` for a :class:`stack.loop.ControlLoop`
+  on that io (default config: the paper simulation);
 * ``servo_contract`` - a checker that runs the ServoIO contract checks against any ServoIO.
+
+Every ServoIO a factory handed out is disabled and closed at the end of the test.
 """
 from __future__ import annotations
 
+import itertools
+import os
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import pytest
 
@@ -18,12 +30,20 @@ from stack.config import load_config
 from stack.servoio import ServoIO
 
 _DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper_simulation.yaml"
+_channels = itertools.count()
 
 
 def default_config_path() -> Path:
     """The paper-simulation config of a source checkout (or ``SERVOSTACK_CONFIG``)."""
-    import os
     return Path(os.environ.get("SERVOSTACK_CONFIG", _DEFAULT_CONFIG))
+
+
+def _release(opened: list[ServoIO]) -> None:
+    for io in reversed(opened):
+        try:
+            io.disable()
+        finally:
+            io.close()
 
 
 @pytest.fixture
@@ -42,6 +62,59 @@ def sim_servo(servostack_config) -> Iterator[ServoIO]:
     finally:
         io.disable()
         io.close()
+
+
+@pytest.fixture
+def can_servo(servostack_config) -> Iterator[Callable[..., ServoIO]]:
+    """``can_servo(**options)``: a CanServoIO + in-process simulated drive on a private virtual bus."""
+    try:
+        import drivers.can as can_driver
+    except ImportError as exc:  # python-can or the CAN driver missing
+        pytest.skip(f"the CAN driver is not importable: {exc}")
+    opened: list[ServoIO] = []
+    robot = servostack_config()["robot"]
+
+    def make(**options: Any) -> ServoIO:
+        opts = {"interface": "virtual", "channel": f"servostack-hil-{os.getpid()}-{next(_channels)}",
+                "simulated_drive": True, **options}
+        io = can_driver.create(robot, **opts)
+        opened.append(io)
+        return io
+
+    try:
+        yield make
+    finally:
+        _release(opened)
+
+
+@pytest.fixture
+def fault_injector(servostack_config) -> Iterator[Callable[..., ServoIO]]:
+    """``fault_injector(io=None, plan=None, seed=0, **plan_fields)`` -> FaultInjectingServoIO."""
+    from drivers.sim import SimServoIO
+    from stack.testing.faults import FaultInjectingServoIO, FaultPlan
+    opened: list[ServoIO] = []
+
+    def make(io: ServoIO | None = None, plan: FaultPlan | None = None, seed: int = 0,
+             **plan_fields: Any) -> FaultInjectingServoIO:
+        inner = io if io is not None else SimServoIO(servostack_config()["robot"])
+        wrapped = FaultInjectingServoIO(inner, plan or FaultPlan(**plan_fields), seed=seed)
+        opened.append(wrapped)
+        return wrapped
+
+    try:
+        yield make
+    finally:
+        _release(opened)
+
+
+@pytest.fixture
+def control_loop(servostack_config) -> Callable[..., Any]:
+    """``control_loop(io, cfg=None)`` -> a ControlLoop (not started) on ``io``."""
+    from stack.loop import ControlLoop
+
+    def make(io: ServoIO, cfg: dict | None = None) -> ControlLoop:
+        return ControlLoop(cfg or servostack_config(), io)
+    return make
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ import can
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-CONFIG = REPO / "configs" / "vcan.yaml"
+CONFIG = Path(os.environ.get("SERVOSTACK_VCAN_CONFIG", REPO / "configs" / "vcan.yaml"))
 CHANNEL = "vcan0"
 STARTUP_S = 180.0      # process start-up under TCG emulation (imports, first ticks) is slow
 
@@ -93,7 +93,8 @@ class Process:
         return self.popen.poll() is None
 
     def output(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def describe(self) -> str:

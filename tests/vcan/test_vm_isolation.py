@@ -1,8 +1,8 @@
-"""The machine the vcan tier runs on has no network device besides loopback and vcan.
+"""Inside the ``tools/vcan-vm`` VM there is no network device besides loopback and vcan.
 
-Inside the ``tools/vcan-vm`` VM this proves that ``-nic none`` held: whatever the tests send can
-only reach ``vcan0``.  On a developer's own machine this test fails by design (a real NIC exists);
-run the tier there with ``--deselect`` for this test, or through the VM.
+This proves that ``-nic none`` held: whatever the tests send can only reach ``vcan0``.  The VM is
+recognised by its kernel command line (``vcanvm.work=``, set by tools/vcan-vm); on a host that runs
+the tier directly (its own NICs exist by design) the test skips.
 """
 from __future__ import annotations
 
@@ -25,6 +25,14 @@ def link_kind(device: Path) -> str:
     return f"arp type {arp_type}"
 
 
+def inside_vcan_vm() -> bool:
+    try:
+        return "vcanvm.work=" in Path("/proc/cmdline").read_text()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not inside_vcan_vm(), reason="not inside the tools/vcan-vm VM (host NICs expected)")
 def test_only_loopback_and_vcan_devices_exist() -> None:
     devices = sorted(Path("/sys/class/net").iterdir())
     kinds = {device.name: link_kind(device) for device in devices}

@@ -1,0 +1,67 @@
+"""Identification on SimServoIO: the dead band, the friction fit, and the YAML fragment."""
+from __future__ import annotations
+
+import pytest
+
+from drivers.sim.servo import SimServoIO
+from stack.config import load_config
+from stack.errors import ConfigError
+from stack.identify import identify_deadzone, identify_friction, write_fragment
+
+
+@pytest.fixture(scope="module")
+def cfg() -> dict:
+    return load_config("configs/paper_experiment.yaml")
+
+
+@pytest.fixture(scope="module")
+def deadzone_result(cfg: dict) -> dict:
+    io = SimServoIO(cfg["robot"], noise_counts=0.5, seed=11)
+    return identify_deadzone(cfg, io, ramp_V_per_s=0.2, positions_deg=[-10.0, 15.0], repeats=1)
+
+
+def test_identification_recovers_the_simulated_dead_band_within_10_percent(cfg: dict,
+                                                                         deadzone_result: dict) -> None:
+    band = cfg["robot"]["deadband"]
+    found = deadzone_result["deadzone"]
+    for j in range(2):
+        assert found["right_V"][j] == pytest.approx(band["right_V"][j], rel=0.10)
+        assert found["left_V"][j] == pytest.approx(band["left_V"][j], rel=0.10)
+
+
+def test_break_away_is_dead_band_plus_coulomb(cfg: dict, deadzone_result: dict) -> None:
+    band, act = cfg["robot"]["deadband"], cfg["robot"]["actuator"]
+    for j, joint in enumerate(deadzone_result["joints"]):
+        total_r = band["right_V"][j] + act["coulomb_V"][j] / band["slope_right"][j]
+        total_l = band["left_V"][j] - act["coulomb_V"][j] / band["slope_left"][j]
+        assert joint["breakaway_right_V"]["mean"] == pytest.approx(total_r, rel=0.15)
+        assert joint["breakaway_left_V"]["mean"] == pytest.approx(total_l, rel=0.15)
+        assert len(joint["band_right_V"]["samples"]) == 2      # one per position
+
+
+def test_friction_fit_gives_the_intercepts_and_viscous_slope(cfg: dict) -> None:
+    io = SimServoIO(cfg["robot"])
+    result = identify_friction(cfg, io, speeds_rad_s=[0.3, 0.6, 1.0])
+    band, act = cfg["robot"]["deadband"], cfg["robot"]["actuator"]
+    for j, joint in enumerate(result["joints"]):
+        assert joint["intercept_right_V"] == pytest.approx(band["right_V"][j] + act["coulomb_V"][j], rel=0.05)
+        assert joint["intercept_left_V"] == pytest.approx(band["left_V"][j] - act["coulomb_V"][j], rel=0.05)
+        # back-EMF (volts) + viscous torque / K
+        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / act["torque_per_volt_Nm_per_V"][j]
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.15)
+
+
+def test_fragment_is_extendable_and_sets_the_compensation(tmp_path, deadzone_result: dict) -> None:
+    fragment = write_fragment(deadzone_result, tmp_path / "dz.yaml", source="test")
+    child = tmp_path / "child.yaml"
+    child.write_text(f"extends: [{(tmp_path / 'dz.yaml').name}]\n", encoding="utf-8")
+    cfg = load_config(child)
+    dz = cfg["controller"]["deadzone"]
+    assert fragment.exists() and dz["enabled"] is True
+    assert dz["right_V"] == pytest.approx(deadzone_result["deadzone"]["right_V"], abs=1e-4)
+    assert dz["left_V"] == pytest.approx(deadzone_result["deadzone"]["left_V"], abs=1e-4)
+
+
+def test_positions_near_the_joint_limits_are_refused(cfg: dict) -> None:
+    with pytest.raises(ConfigError, match="--positions"):
+        identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[140.0])

@@ -1,0 +1,109 @@
+"""Benchmark: the full control tick on the in-process simulated backend, with a per-stage breakdown.
+
+Measures ticks/s of ``ControlLoop.run_segment`` with learning on (plant, encoder, estimator, PID,
+network forward + learning, dead zone, safety, recording), as the median of several repeats, and
+the cost of each stage called on its own in a tight loop.  Timing on shared machines is noisy:
+read the medians and the ratios, not single numbers.
+
+    python tools/bench_tick.py [--ticks 200000] [--repeats 5] [--config configs/paper_simulation.yaml]
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drivers.sim import SimServoIO
+from stack.config import load_config
+from stack.loop import ControlLoop, prepare, record_row
+from stack.safety import check_state, clip_voltage, limit_outputs
+from stack.trajectory import Trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def full_tick(cfg: dict, ticks: int) -> float:
+    io = SimServoIO(cfg["robot"])
+    loop = ControlLoop(cfg, io)
+    loop.start()
+    traj = Trajectory(cfg["trajectory"])
+    pos, vel, _ = traj.sample(np.arange(ticks) * loop.period_s)
+    gc.collect()
+    seg = loop.run_segment(pos, vel, nn_output=True, learning=True)
+    io.close()
+    if seg.fault is not None:
+        raise SystemExit(f"benchmark run faulted: {seg.fault}")
+    return seg.ticks / seg.wall_s
+
+
+def stages(cfg: dict, calls: int) -> dict[str, float]:
+    """µs per call of each stage of the tick, called on its own."""
+    io = SimServoIO(cfg["robot"])
+    loop = ControlLoop(cfg, io)
+    loop.start()
+    n = loop.n
+    pos = np.full((1, n), 0.1)
+    vel = np.full((1, n), 0.2)
+    fb = io.read()
+    theta = loop.encoder.update(fb.counts)
+    v = loop.estimator.update(theta, loop.period_s)
+    qd, e, net, sup = loop.qd, loop.e, loop.network, loop.safety
+    rec = np.zeros((1, 1 + 7 * n))
+    u = np.full(n, 0.5)
+    work = {
+        "read (sim)": lambda: io.read(),
+        "write (sim: D/A + plant RK4)": lambda: io.write(u),
+        "encoder decode": lambda: loop.encoder.update(fb.counts),
+        "velocity estimate": lambda: loop.estimator.update(theta, loop.period_s),
+        "errors + network input": lambda: prepare(0, pos, vel, theta, v, False, qd, e, net.x),
+        "PID (eq. 9)": lambda: loop.pid.update(e[:n], e[n:], qd[n:], loop.period_s),
+        "network forward (eq. 10)": lambda: net.forward(),
+        "sensitivity (eq. 27)": lambda: loop.sensitivity.update(theta, loop.period_s),
+        "learning step (eqs. 12-21)": lambda: net.learn(e, loop.sensitivity.b),
+        "safety checks": lambda: check_state(theta, v, e[:n], qd[n:], loop.pid.output, loop.u_n,
+                                             sup.limits, sup.where),
+        "budget + dead zone + limit": lambda: (limit_outputs(loop.pid.output, loop.u_n, True, sup.nn_budget,
+                                                             loop.u_sum),
+                                               loop.deadzone.apply(loop.u_sum, loop.u),
+                                               clip_voltage(loop.u, sup.volt_limit)),
+        "record": lambda: record_row(rec, 0, 0.0, qd, theta, v, loop.pid.output, loop.u_n, loop.u),
+    }
+    out = {}
+    for name, fn in work.items():
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        out[name] = (time.perf_counter() - t0) / calls * 1e6
+    io.close()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "configs" / "paper_simulation.yaml"))
+    ap.add_argument("--ticks", type=int, default=200_000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--set", action="append", default=[])
+    args = ap.parse_args()
+    cfg = load_config(args.config, args.set)
+    full_tick(cfg, 2000)                                   # compile / warm up
+    rates = [full_tick(cfg, args.ticks) for _ in range(args.repeats)]
+    med = statistics.median(rates)
+    print(f"full tick, simulated backend, learning on: median {med:,.0f} ticks/s "
+          f"(min {min(rates):,.0f}, max {max(rates):,.0f}; {args.repeats} x {args.ticks:,} ticks) "
+          f"= {med * cfg['robot']['period_s']:.1f}x real time; {1e6 / med:.2f} us/tick")
+    print(f"target >= 50,000 ticks/s: {'met' if med >= 50_000 else 'NOT met'}")
+    st = stages(cfg, 50_000)
+    total = sum(st.values())
+    print(f"\nper-stage cost, each called alone (sum {total:.2f} us; the loop's Python glue is the rest):")
+    for name, us in st.items():
+        print(f"  {name:32s} {us:6.2f} us  {100 * us / total:5.1f} %")
+
+
+if __name__ == "__main__":
+    main()
