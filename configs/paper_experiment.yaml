@@ -12,6 +12,9 @@ robot:
 trajectory:
   amplitude_deg: [25.0, 20.0]     # P
 controller:
+  velocity:                       # measured: the least-squares fit gives the compensation the
+    kind: lsq                     # clearest gain here (docs/reproduction.md, docs/velocity.md)
+    window: 5
   pid:
     kp: [1.5, 0.6]                # P
     kv: [1.3, 0.4]                # P

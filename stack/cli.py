@@ -58,12 +58,29 @@ def _parser() -> argparse.ArgumentParser:
     drive.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
 
     ident = sub.add_parser("identify", help="identify the dead band or the friction of each joint")
-    ident.add_argument("what", choices=["deadzone", "friction"])
-    ident.add_argument("config")
-    ident.add_argument("--driver")
-    ident.add_argument("--out", metavar="FILE.yaml", help="write a YAML fragment a config can extend")
-    ident.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+    kinds = ident.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    dz = kinds.add_parser("deadzone", help="slow open-loop voltage ramps per joint and direction")
+    fr = kinds.add_parser("friction", help="steady-velocity tests: fit u = d_c sign(ω) + f_v ω")
+    for q in (dz, fr):
+        q.add_argument("config")
+        q.add_argument("--driver")
+        q.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+        q.add_argument("--positions", type=_floats, metavar="DEG,DEG,...", help="joint positions to test at")
+    dz.add_argument("--out", metavar="FILE.yaml", help="write a YAML fragment a config can extend")
+    dz.add_argument("--ramp", type=float, default=0.2, metavar="V_PER_S", help="ramp rate (default 0.2 V/s)")
+    dz.add_argument("--repeats", type=int, default=3)
+    dz.add_argument("--no-band-test", action="store_true", help="skip the moving band test")
+    fr.add_argument("--out", metavar="FILE.json", help="write the fit as JSON")
+    fr.add_argument("--speeds", type=_floats, metavar="RAD_S,...", default=None)
+    fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
     return p
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _load(args: argparse.Namespace) -> dict:
@@ -92,9 +109,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.trials is not None and args.trials < 0:
         raise ConfigError(f"expected a non-negative integer, got {args.trials}", "--trials")
     cfg = _load(args)
-    name = args.driver or cfg["driver"]["name"]
     if args.driver and args.driver != cfg["driver"]["name"]:
-        cfg["driver"] = {"name": args.driver, "options": {}}
+        # another driver: its options start empty, then the command line's --set apply
+        from stack.config import load_config
+        cfg = load_config(args.config, [f"driver.name={args.driver}", "driver.options={}", *args.set])
+    name = cfg["driver"]["name"]
     if args.can_log:
         cfg["driver"]["options"]["log_file"] = args.can_log
     out = Path(args.out) if args.out else Path("results") / cfg["name"]
@@ -113,6 +132,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             progress(f"servostack run: {cfg['name']} on driver {name!r}, "
                      f"{runner.ticks_per_trial} ticks/trial at {runner.period_s * 1e3:g} ms"
                      + (", real time" if args.realtime else ", simulated time"))
+            load = runner.io.stats().get("bus_load_pct")
+            if load is not None:
+                progress(f"bus load {load:.1f} % of the bit rate (worst-case bit stuffing)"
+                         + ("  WARNING: above 70 %" if load > 70.0 else ""))
         summary = execute(runner, args.trials, out)
     finally:
         for s, h in previous.items():
@@ -154,12 +177,25 @@ def cmd_identify(args: argparse.Namespace) -> int:
     name = args.driver or cfg["driver"]["name"]
     options = cfg["driver"]["options"] if name == cfg["driver"]["name"] else {}
     io = create_driver(name, cfg["robot"], dict(options))
-    fn = identify.identify_deadzone if args.what == "deadzone" else identify.identify_friction
-    result = fn(cfg, io, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    try:
+        if args.what == "deadzone":
+            result = identify.identify_deadzone(cfg, io, ramp_V_per_s=args.ramp, positions_deg=args.positions,
+                                                repeats=args.repeats, band_test=not args.no_band_test,
+                                                progress=progress)
+        else:
+            result = identify.identify_friction(cfg, io, speeds_rad_s=args.speeds, positions_deg=args.positions,
+                                                distance_deg=args.distance, progress=progress)
+    finally:
+        io.disable()
+        io.close()
     print(json.dumps(result, indent=1, default=str))
     if args.out:
-        identify.write_fragment(result, Path(args.out))
-        print(f"fragment written to {args.out}", file=sys.stderr)
+        if args.what == "deadzone":
+            identify.write_fragment(result, Path(args.out), source=args.config)
+        else:
+            Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+        print(f"written to {args.out}", file=sys.stderr)
     return EXIT_OK
 
 

@@ -209,10 +209,18 @@ def _read_yaml(path: Path, key: str) -> dict:
 
 
 def merge(base: dict, over: dict) -> dict:
-    """Deep-merge ``over`` onto ``base`` (mappings merge key by key; anything else replaces)."""
+    """Deep-merge ``over`` onto ``base`` (mappings merge key by key; anything else replaces).
+
+    A mapping that changes the ``kind`` of a tagged section (``{kind: lsq, ...}`` over
+    ``{kind: lowpass, cutoff_hz: ...}``) replaces it: the old kind's keys do not belong to the new one.
+    """
     out = copy.deepcopy(base)
     for key, value in over.items():
-        if isinstance(value, dict) and isinstance(out.get(key), dict):
+        old = out.get(key)
+        if (isinstance(value, dict) and isinstance(old, dict) and "kind" in value
+                and value["kind"] != old.get("kind", value["kind"])):
+            out[key] = copy.deepcopy(value)
+        elif isinstance(value, dict) and isinstance(old, dict):
             out[key] = merge(out[key], value)
         else:
             out[key] = copy.deepcopy(value)
@@ -261,6 +269,8 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
             if not isinstance(nxt, dict):
                 nxt = node[part] = {}
             node = nxt
+        if parts[-1] == "kind" and node.get("kind", value) != value:
+            node.clear()          # a new kind of a tagged section: the old kind's keys do not apply
         node[parts[-1]] = value
     return out
 

@@ -89,7 +89,8 @@ class ControlLoop:
             raise ValueError(f"driver has {n} joints, robot.joints is {robot['joints']}")
         self.period_s = float(self.spec.period_s)
         self.encoder = EncoderDecoder(self.spec.counts_per_rev, self.spec.counter_bits)
-        self.estimator = make_estimator(ctl["velocity"], n, self.period_s)
+        self.estimator = make_estimator(ctl["velocity"], n, self.period_s,
+                                        rad_per_count=self.encoder.rad_per_count)
         self.pid = PID(ctl["pid"], ctl["gain_units"])
         self.network = NeuralController(ctl["network"], n)
         self.model = NominalModel(robot, ctl["model_error"], ctl["model_coupling"] == "coupled")

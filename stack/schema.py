@@ -176,6 +176,8 @@ def validate(raw: dict) -> dict:
         raise ConfigError(f"expected a mapping at the top level, got {type(raw).__name__}")
     joints = raw.get("robot", {}).get("joints", 2) if isinstance(raw.get("robot"), dict) else 2
     ctx = {"joints": Number(integer=True, min=1, max=16).validate(joints, "robot.joints", {})}
+    period = raw.get("robot", {}).get("period_s", 0.001) if isinstance(raw.get("robot"), dict) else 0.001
+    ctx["period_s"] = Number(positive=True, max=1.0).validate(period, "robot.period_s", {})
     if not isinstance(raw.get("driver", {}), dict) or not isinstance(
             raw.get("driver", {}).get("options", {}) or {}, dict):
         raise ConfigError("expected a mapping", "driver.options")

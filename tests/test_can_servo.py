@@ -232,7 +232,7 @@ def test_realtime_mode_with_the_drive_on_its_own_thread_gives_the_same_counts(ch
     io = create(ROBOT, channel=channel, realtime=True, feedback_timeout_s=1.0, seed=4)
     sim = create_sim(ROBOT, seed=4)
     with io, sim:
-        assert io.drive is not None and io._drive_thread is not None
+        assert io.drive is not None and io.drive.wall_clock      # on its own thread, wall-clock timers
         io.enable()
         sim.enable()
         _run_pair(io, sim, _volts(9, 200))

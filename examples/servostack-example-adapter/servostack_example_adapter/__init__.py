@@ -1,0 +1,123 @@
+"""An example third-party servostack driver: ``LoopbackServoIO``, a toy drive behind ``ServoIO``.
+
+The "drive" is simulated here (a rigid inertia with viscous friction per joint, integrated one
+control period per ``write()``), but every method keeps the guarantees a real adapter must keep
+(see servostack's ``docs/adapters.md``):
+
+* ``open()`` raises ``DriveError`` when the drive does not answer; ``enable()`` starts at 0 V;
+* ``read()`` never raises during the cyclic phase: drive faults come back in ``Feedback.fault``,
+  mapped into servostack's one ``FaultCode`` enumeration;
+* ``write()`` clips to the drive's range and holds the command until the next write;
+* ``disable()`` puts out 0 V and is safe in any state, more than once; ``close()`` is idempotent.
+
+Registered as ``servostack.drivers: example_loopback`` -> :func:`create`, called by servostack as
+``create(robot=<validated robot section>, **driver.options)``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from stack import DriveError, Fault, Feedback, ServoIO, ServoSpec
+from stack.errors import ConfigError
+from stack.servoio import FaultCode
+
+__all__ = ["LoopbackServoIO", "create"]
+
+# the toy drive's own fault numbers, mapped into servostack's enumeration (as a real adapter does)
+DRIVE_FAULTS = {0x21: FaultCode.OVER_VOLTAGE, 0x31: FaultCode.ENCODER, 0x7F: FaultCode.DRIVE_INTERNAL}
+OVER_CURRENT = 0x21
+
+
+class LoopbackServoIO(ServoIO):
+    """A toy drive: per joint J θ'' = k u − b θ', encoder counts with the counter's wrap-around."""
+
+    def __init__(self, spec: ServoSpec, inertia: Sequence[float], torque_per_volt: Sequence[float],
+                 viscous: Sequence[float], drive_fault_after_s: float | None = None) -> None:
+        self.spec = spec
+        n = spec.joints
+        self._inertia = np.asarray(inertia, dtype=np.float64)
+        self._gain = np.asarray(torque_per_volt, dtype=np.float64)
+        self._viscous = np.asarray(viscous, dtype=np.float64)
+        self._counts_per_rad = np.asarray(spec.counts_per_rev, dtype=np.float64) / (2 * math.pi)
+        self._limit = np.asarray(spec.volt_limit, dtype=np.float64)
+        self._mask = (1 << spec.counter_bits) - 1
+        self._theta = np.zeros(n)
+        self._omega = np.zeros(n)
+        self._volts = np.zeros(n)
+        self._fb = Feedback(time_s=0.0, counts=np.zeros(n, dtype=np.int64), fault=None)
+        self._time = 0.0
+        self._fault_after = drive_fault_after_s
+        self._drive_fault_code = 0
+        self.opened = self.enabled = False
+
+    def open(self) -> None:
+        if not self._inertia.all():
+            raise DriveError("example_loopback: the toy drive does not answer (zero inertia)")
+        self.opened = True
+
+    def enable(self) -> None:
+        if not self.opened:
+            raise DriveError("example_loopback: enable() before open()")
+        self._drive_fault_code = 0            # enabling clears the drive's latched fault
+        self._volts[:] = 0.0
+        self.enabled = True
+
+    def read(self) -> Feedback:
+        fb = self._fb
+        fb.time_s = self._time
+        raw = np.floor(self._theta * self._counts_per_rad).astype(np.int64)
+        np.bitwise_and(raw, self._mask, out=fb.counts)
+        code = self._drive_fault_code
+        fb.fault = (Fault(DRIVE_FAULTS.get(code, FaultCode.DRIVE_INTERNAL), 0,
+                          f"toy drive fault 0x{code:02x}") if code else None)
+        return fb
+
+    def write(self, volts: np.ndarray) -> None:
+        if self.enabled and self._drive_fault_code == 0:
+            np.clip(np.nan_to_num(np.asarray(volts, dtype=np.float64), nan=0.0), -self._limit, self._limit,
+                    out=self._volts)
+        else:
+            self._volts[:] = 0.0
+        dt = self.spec.period_s
+        accel = (self._gain * self._volts - self._viscous * self._omega) / self._inertia
+        self._omega += accel * dt                  # semi-implicit Euler, one control period
+        self._theta += self._omega * dt
+        self._time += dt
+        if self._fault_after is not None and self._time >= self._fault_after and self.enabled:
+            self._drive_fault_code = OVER_CURRENT
+
+    def disable(self) -> None:
+        self.enabled = False
+        self._volts[:] = 0.0
+
+    def close(self) -> None:
+        self.disable()
+        self.opened = False
+
+
+def _per_joint(name: str, value: object, joints: int) -> list[float]:
+    values = [value] * joints if isinstance(value, (int, float)) else value
+    if (not isinstance(values, (list, tuple)) or len(values) != joints
+            or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values)):
+        raise ConfigError(f"expected {joints} positive numbers (one per joint), got {value!r}",
+                          f"driver.options.{name}")
+    return [float(v) for v in values]
+
+
+def create(robot: dict, inertia_kgm2: object = (8.0, 1.3), torque_per_volt: object = (15.0, 5.0),
+           viscous_Nms_per_rad: object = (2.0, 0.5), drive_fault_after_s: float | None = None) -> LoopbackServoIO:
+    """Entry point: ``create(robot=..., **driver.options)``; options are validated here."""
+    n = robot["joints"]
+    spec = ServoSpec(joints=n, counts_per_rev=list(robot["encoder"]["counts_per_rev"]),
+                     volt_limit=list(robot["volt_limit_V"]), period_s=robot["period_s"],
+                     counter_bits=robot["encoder"]["counter_bits"])
+    if drive_fault_after_s is not None and not (isinstance(drive_fault_after_s, (int, float))
+                                                and drive_fault_after_s >= 0):
+        raise ConfigError(f"expected a non-negative number of seconds, got {drive_fault_after_s!r}",
+                          "driver.options.drive_fault_after_s")
+    return LoopbackServoIO(spec, _per_joint("inertia_kgm2", inertia_kgm2, n),
+                           _per_joint("torque_per_volt", torque_per_volt, n),
+                           _per_joint("viscous_Nms_per_rad", viscous_Nms_per_rad, n), drive_fault_after_s)
