@@ -6,6 +6,7 @@ trial 4 above 0.5 for joint 1.  And the same with the learning law's model 30 % 
 """
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from stack.runner import run_experiment
@@ -58,3 +59,30 @@ def test_the_literal_coupled_reading_does_not_learn(paper_cfg) -> None:
                                        "controller.model_coupling=coupled"), trials=2)
     rms = [t["rms_position_error_deg"] for t in summary["trials"]]
     assert rms[2][0] > rms[0][0]
+
+
+def test_fig3_structure_learns_on_the_error(paper_cfg) -> None:
+    """Fig. 3: the network's input is the tracking error; it runs and takes part in the control."""
+    summary = run_experiment(paper_cfg("controller.structure=fig3"), trials=2)
+    assert not summary["faults"]
+    assert summary["trials"][2]["nn_effort_share"][0] > 0.0
+
+
+def test_start_does_not_jump(paper_cfg) -> None:
+    """The lead-in starts at the measured position at rest: the first commands are tiny, and the
+    voltage grows smoothly instead of stepping to the trajectory's demand."""
+    from drivers.sim import SimServoIO
+    from stack.loop import ControlLoop
+    from stack.runner import lead_in
+    from stack.trajectory import Trajectory
+
+    cfg = paper_cfg()
+    io = SimServoIO(cfg["robot"], initial_deg=[10.0, -5.0])
+    loop = ControlLoop(cfg, io)
+    theta0 = loop.start()
+    traj = Trajectory(cfg["trajectory"])
+    seg = loop.run_segment(*lead_in(traj, theta0, 2000, 0.001), nn_output=False, learning=False)
+    assert seg.fault is None
+    u = seg.record[:, 1 + 6 * 2:1 + 7 * 2]
+    assert np.abs(u[0]).max() < 0.05
+    assert np.abs(np.diff(u, axis=0)).max() < 1.5    # no step (only velocity-estimate noise through kv)

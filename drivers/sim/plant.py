@@ -71,9 +71,11 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, d
     for j in range(2):
         w = x[2 + j]
         fric = (p[P_DC + j] + p[P_DS + j] * math.exp(-(w / p[P_VS + j]) ** 2)) * math.tanh(w / p[P_EPS + j])
-        rhs[j] = x[4 + j] - p[P_BV + j] * w - p[P_K + j] * fric
         te = p[P_TE + j]
         target = p[P_K + j] * (v[j] - p[P_FV + j] * w)
+        # T_e = 0: the electrical equation is algebraic and the torque follows the voltage at once
+        tau = x[4 + j] if te > 0.0 else target
+        rhs[j] = tau - p[P_BV + j] * w - p[P_K + j] * fric
         dx[4 + j] = (target - x[4 + j]) / te if te > 0.0 else 0.0
     rhs[0] -= h1
     rhs[1] -= h2
