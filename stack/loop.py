@@ -18,7 +18,7 @@ import numpy as np
 
 from stack.deadzone import DeadZoneCompensator
 from stack.encoder import EncoderDecoder
-from stack.errors import DriveError
+from stack.errors import BusError, DriveError
 from stack.jit import njit
 from stack.model import NominalModel
 from stack.network import NeuralController
@@ -28,6 +28,9 @@ from stack.safety import SafetySupervisor, check_state, clip_voltage, limit_outp
 from stack.sensitivity import Sensitivity
 from stack.servoio import Fault, FaultCode, ServoIO
 from stack.velocity import make_estimator
+
+# consecutive ticks whose feedback time stamp does not advance before it is a DRIVE_TIMEOUT fault
+STALE_TICKS_FAULT = 3
 
 # time-series columns: t, then per joint θd, θ, θ̇d, θ̇ (estimated), u_l, u_n, u
 SIGNALS = ("theta_d", "theta", "theta_dot_d", "theta_dot", "u_l", "u_n", "u")
@@ -213,42 +216,56 @@ class ControlLoop:
             gc.disable()
             pacer.start()
         wall0 = time.perf_counter()
-        for k in range(ticks):
-            if self.stop_requested is not None:
-                fault = self.stop_requested
-                break
-            if pacer is not None:
-                pacer.wait()
-            fb = read()                                                   # read
-            if fb.fault is not None:
-                fault = fb.fault
-                break
-            theta = enc_update(fb.counts)
-            t = fb.time_s
-            dt = t - last_t if t > last_t else period
-            last_t = t
-            vel = est_update(theta, dt)                                   # estimate
-            prepare(k, pos_d, vel_d, theta, vel, error_input, qd, e, x)
-            u_l = pid_update(e_pos, e_vel, vd_now, dt)                    # control: eq. (9)
-            if nn_output:
-                fwd()                                                     # eq. (10)
-                u_n[:] = u_net
-            code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
-            if code:
-                fault = Fault(sup.fault_code(code), int(sup.where[0]), "")
-                break
-            if learning:
-                learn(e, sens_update(theta, dt))                          # eqs. (12)-(27)
-                if not project_weights(W, V, wmax):
-                    fault = Fault(FaultCode.NON_FINITE, None, "network weights not finite")
+        stale = 0
+        try:
+            for k in range(ticks):
+                if self.stop_requested is not None:
+                    fault = self.stop_requested
                     break
-            limit_outputs(u_l, u_n, nn_output, budget, u_sum)            # eq. (8), budget
-            comp(u_sum, u)                                                # compensate
-            clip_voltage(u, volt_limit)                                   # limit
-            write(u)                                                      # write
-            record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
-        else:
-            k = ticks
+                if pacer is not None:
+                    pacer.wait()
+                fb = read()                                                   # read
+                if fb.fault is not None:
+                    fault = fb.fault
+                    break
+                t = fb.time_s
+                if t > last_t:
+                    dt = t - last_t
+                    stale = 0
+                else:                     # feedback did not advance: stale, tolerated for a tick or two
+                    dt = period
+                    stale += 1
+                    if stale >= STALE_TICKS_FAULT:
+                        fault = Fault(FaultCode.DRIVE_TIMEOUT, None,
+                                      f"feedback time stamp stuck for {stale} ticks")
+                        break
+                last_t = t
+                theta = enc_update(fb.counts)
+                vel = est_update(theta, dt)                                   # estimate
+                prepare(k, pos_d, vel_d, theta, vel, error_input, qd, e, x)
+                u_l = pid_update(e_pos, e_vel, vd_now, dt)                    # control: eq. (9)
+                if nn_output:
+                    fwd()                                                     # eq. (10)
+                    u_n[:] = u_net
+                code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
+                if code:
+                    fault = Fault(sup.fault_code(code), int(sup.where[0]), "")
+                    break
+                if learning:
+                    learn(e, sens_update(theta, dt))                          # eqs. (12)-(27)
+                    if not project_weights(W, V, wmax):
+                        fault = Fault(FaultCode.NON_FINITE, None, "network weights not finite")
+                        break
+                limit_outputs(u_l, u_n, nn_output, budget, u_sum)            # eq. (8), budget
+                comp(u_sum, u)                                                # compensate
+                clip_voltage(u, volt_limit)                                   # limit
+                write(u)                                                      # write
+                record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
+            else:
+                k = ticks
+        except Exception as exc:  # a driver (or anything in the tick) raised: safe stop, reported
+            code = FaultCode.BUS if isinstance(exc, BusError) else FaultCode.DRIVE_INTERNAL
+            fault = Fault(code, None, f"{type(exc).__name__}: {exc}")
         wall = time.perf_counter() - wall0
         if gc_was_enabled:
             gc.enable()

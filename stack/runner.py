@@ -22,7 +22,8 @@ from stack.errors import ConfigError
 from stack.loop import ControlLoop, SegmentResult
 from stack.metrics import flattening_trial, trial_metrics
 from stack.pacing import DeadlinePacer
-from stack.servoio import Fault, ServoIO
+from stack.errors import BusError
+from stack.servoio import Fault, FaultCode, ServoIO
 from stack.trajectory import Trajectory
 
 Progress = Callable[[str], None]
@@ -164,6 +165,10 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
     wall0 = time.perf_counter()
     try:
         runner.run(count)
+    except BaseException as exc:       # DriveError at open, a bug: the run did not complete
+        runner.faults.append(Fault(FaultCode.BUS if isinstance(exc, BusError) else FaultCode.DRIVE_INTERNAL,
+                                   None, f"{type(exc).__name__}: {exc}"))
+        raise
     finally:
         try:
             io.disable()

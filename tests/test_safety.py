@@ -147,11 +147,12 @@ def test_velocity_limit_trips(paper_cfg):
     assert not io.io.enabled and np.all(io.io.applied_volts == 0.0)
 
 
-def test_a_stuck_encoder_trips_the_following_error(paper_cfg):
-    cfg = paper_cfg(*FAST)   # a driver without a deadline: counts frozen, no timeout reported
+def test_stuck_feedback_is_a_drive_timeout_within_3_ticks(paper_cfg):
+    cfg = paper_cfg(*FAST)   # a driver without a deadline: the same feedback again, no timeout reported
     loop, io = started_loop(cfg, FaultPlan(drop_percent=100.0, start_tick=100, driver_checks=False))
     seg = loop.run_segment(*sine(2000), nn_output=False, learning=False)
-    assert seg.fault.code == FaultCode.FOLLOWING_ERROR
+    assert seg.fault.code == FaultCode.DRIVE_TIMEOUT and "stuck" in seg.fault.detail
+    assert 100 <= seg.ticks <= 103
     assert np.all(io.io.applied_volts == 0.0) and io.limit_violations == []
 
 
@@ -275,9 +276,6 @@ def test_drive_reported_fault_reaches_safe_state_in_one_tick_and_exits_1(paper_c
     assert "stopped on fault: encoder" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(strict=True, reason="ControlLoop.run_segment lets an exception from io.write/io.read "
-                   "escape: no safe stop is recorded, summary.json says completed with no fault and "
-                   "weights.json is written (fix requested from the lead)")
 def test_a_write_that_raises_is_a_bus_fault_with_safe_stop_and_no_weights(paper_cfg, tmp_path):
     cfg = paper_cfg(*FAST)
     io = FaultInjectingServoIO(SimServoIO(cfg["robot"]), FaultPlan.single("bus_error", 300, bus_error_mode="raise"))

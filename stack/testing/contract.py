@@ -7,9 +7,12 @@ from stack.servoio import Feedback, ServoIO, ServoSpec
 
 
 def check_servo_contract(io: ServoIO, ticks: int = 20) -> None:
-    """Open, enable, cycle ``ticks`` times at 0 V, disable twice, close twice; assert the contract."""
+    """Disable before open, open, enable, cycle ``ticks`` times at 0 V, disable twice, close twice;
+    assert the contract of ``stack.servoio.ServoIO`` (see docs/adapters.md)."""
+    assert isinstance(io, ServoIO), "the driver must be a ServoIO"
     assert isinstance(io.spec, ServoSpec), "ServoIO.spec must be a ServoSpec"
     n = io.spec.joints
+    io.disable()                          # safe in any state, even before open()
     io.open()
     try:
         io.enable()
