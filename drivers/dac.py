@@ -52,6 +52,9 @@ class DacQuantizer:
         self.lsb = (hi - lo) / float(1 << self.bits)
         self.lo_count = -(1 << (self.bits - 1))
         self.hi_count = (1 << (self.bits - 1)) - 1
+        # compile / load the kernel now, not in the first (possibly paced) tick
+        quantize_to_volts(np.zeros(1), self.mid, self.lsb, self.lo_count, self.hi_count,
+                          np.zeros(1, dtype=np.int64), np.zeros(1))
 
     def to_counts(self, volts: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Quantize ``volts`` into ``out`` (int64); non-finite values become 0 V."""

@@ -9,6 +9,7 @@ frozen).  Data flows one way through a tick; all buffers are allocated once.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import gc
 import math
@@ -116,6 +117,32 @@ class ControlLoop:
         self.estop_latched = False
         self.faults: list[Fault] = []
         self._last_time = 0.0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Call every kernel of the tick once on scratch copies, so that compiling or loading the
+        compiled code (tens of ms) happens here, not inside the first paced ticks."""
+        n = self.n
+        theta, vel = np.zeros(n), np.zeros(n)
+        rows = np.zeros((1, n))
+        qd, e = np.zeros(2 * n), np.zeros(2 * n)
+        copy.deepcopy(self.encoder).update(np.zeros(n, dtype=np.int64))
+        copy.deepcopy(self.estimator).update(theta, self.period_s)
+        net = copy.deepcopy(self.network)
+        prepare(0, rows, rows, theta, vel, self.error_input, qd, e, net.x)
+        u_l = copy.deepcopy(self.pid).update(e[:n], e[n:], qd[n:], self.period_s)
+        net.forward()
+        net.learn(e, copy.deepcopy(self.sensitivity).update(theta, self.period_s))
+        sup = self.safety
+        check_state(theta, vel, e[:n], qd[n:], u_l, np.zeros(n), sup.limits, np.zeros(1, dtype=np.int64))
+        project_weights(net.W, net.V, sup.weight_norm_max)
+        u_n, u_sum, u = np.zeros(n), np.zeros(n), np.zeros(n)
+        limit_outputs(u_l, u_n, True, sup.nn_budget, u_sum)
+        dz = copy.deepcopy(self.deadzone)
+        dz.enabled = True
+        dz.apply(u_sum, u)
+        clip_voltage(u, sup.volt_limit)
+        record_row(np.zeros((1, 1 + len(SIGNALS) * n)), 0, 0.0, qd, theta, vel, u_l, u_n, u)
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -211,10 +238,11 @@ class ControlLoop:
         fault: Fault | None = None
         k = 0
         gc_was_enabled = gc.isenabled()
+        paced_from = 0
         if pacer is not None:          # no collector pauses inside a paced segment
-            gc.collect()
             gc.disable()
             pacer.start()
+            paced_from = pacer.count
         wall0 = time.perf_counter()
         stale = 0
         try:
@@ -274,7 +302,7 @@ class ControlLoop:
         if fault is not None:
             fault = self._describe(fault)
             self.safe_stop(fault)
-        return SegmentResult(k, wall, fault, rec[:k], pacer.report() if pacer is not None else None)
+        return SegmentResult(k, wall, fault, rec[:k], pacer.report(paced_from) if pacer is not None else None)
 
     def _describe(self, fault: Fault) -> Fault:
         if fault.detail:

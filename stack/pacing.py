@@ -3,7 +3,9 @@
 A wake-up sleeps until ``spin_s`` before the deadline and then spins on ``perf_counter``, which is
 what keeps the lateness p99 in the tens of microseconds on a stock kernel.  A tick whose work ran
 past the next deadline is an overrun: the schedule is not shifted (the next deadline stays at
-(k+1)·period), so lateness shows it and the loop catches up.
+(k+1)·period), so lateness shows it and the loop catches up.  One pacer serves a whole run (its
+schedule is anchored once), so the work between two trials shows as lateness instead of silently
+stretching a period; ``report(since)`` gives the figures of one stretch of ticks.
 """
 from __future__ import annotations
 
@@ -21,12 +23,17 @@ class DeadlinePacer:
         self.lateness_s = np.zeros(capacity)
         self.count = 0
         self.overruns = 0
+        self._overrun_at = np.zeros(capacity, dtype=np.bool_)
         self._start = 0.0
+        self.started = False
 
     def start(self) -> None:
-        self._start = time.perf_counter()
-        self.count = 0
-        self.overruns = 0
+        """Anchor the schedule at now (only the first call: later calls keep the schedule)."""
+        if not self.started:
+            self._start = time.perf_counter()
+            self.count = 0
+            self.overruns = 0
+            self.started = True
 
     def wait(self) -> None:
         """Block until the next deadline and record the lateness of this wake-up."""
@@ -34,6 +41,8 @@ class DeadlinePacer:
         now = time.perf_counter()
         if now > deadline + self.period_s:
             self.overruns += 1
+            if self.count < self._overrun_at.shape[0]:
+                self._overrun_at[self.count] = True
         else:
             remaining = deadline - now - self.spin_s
             if remaining > 0:
@@ -45,9 +54,10 @@ class DeadlinePacer:
             self.lateness_s[self.count] = now - deadline
         self.count += 1
 
-    def report(self) -> dict:
-        """Lateness p50 / p99 / max (µs) and the overrun count, for ``summary.json``."""
-        late = self.lateness_s[:min(self.count, self.lateness_s.shape[0])]
+    def report(self, since: int = 0) -> dict:
+        """Lateness p50 / p99 / max (µs) and the overrun count of the ticks from ``since`` on."""
+        end = min(self.count, self.lateness_s.shape[0])
+        late = self.lateness_s[since:end]
         if late.size == 0:
             return {"ticks": 0, "lateness_p50_us": 0.0, "lateness_p99_us": 0.0,
                     "lateness_max_us": 0.0, "overruns": 0}
@@ -57,6 +67,6 @@ class DeadlinePacer:
                 "lateness_p50_us": float(np.percentile(us, 50)),
                 "lateness_p99_us": float(np.percentile(us, 99)),
                 "lateness_max_us": float(us.max()),
-                "overruns": int(self.overruns),
+                "overruns": int(self._overrun_at[since:end].sum()),
                 "lateness_histogram_us": {f"<{int(e) if e < 1e9 else 'inf'}": int(c)
                                           for e, c in zip(edges[1:], hist)}}

@@ -71,13 +71,21 @@ class TrialRunner:
         self.trials_learned = 0
         self.lead_in_pacing: dict | None = None
         self.driver_name = cfg["driver"]["name"]
+        self.pacer: DeadlinePacer | None = None
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
-        return DeadlinePacer(self.period_s, ticks) if self.realtime else None
+        """The run's one pacer (real time only), sized for the whole run on first use."""
+        if not self.realtime:
+            return None
+        if self.pacer is None:
+            self.pacer = DeadlinePacer(self.period_s, ticks)
+        return self.pacer
 
     def run(self, learning_trials: int) -> list[TrialRecord]:
         """Enable, lead in, run trial 0 (PD only) and ``learning_trials`` learning trials."""
         loop = self.loop
+        if self.realtime:
+            self._pacer(self.lead_in_ticks + (learning_trials + 1) * self.ticks_per_trial + 1)
         theta0 = loop.start()
         if not loop.enabled:
             self.faults.extend(loop.faults)
@@ -136,6 +144,8 @@ class TrialRunner:
                "completed": not self.faults}
         if self.lead_in_pacing is not None:
             out["lead_in_realtime"] = self.lead_in_pacing
+        if self.pacer is not None:
+            out["realtime_run"] = self.pacer.report()
         return out
 
 

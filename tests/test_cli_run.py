@@ -46,3 +46,19 @@ def test_trials_zero_runs_pd_only(tmp_path: Path) -> None:
     assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [t["learning"] for t in summary["trials"]] == [False]
+
+
+def test_realtime_run_reports_lateness(tmp_path: Path) -> None:
+    """--realtime paces on the clock: each trial and the whole run carry lateness figures."""
+    status = main(["run", str(CONFIGS / "paper_simulation.yaml"), "--trials", "1", "--out", str(tmp_path),
+                   "--realtime", "--quiet", "--set", "output.figures=false", "--set", "trajectory.period_s=0.2",
+                   "--set", "trajectory.amplitude_deg=[1, 1]"])
+    assert status == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["realtime"] is True
+    for t in summary["trials"]:
+        rt = t["realtime"]
+        assert rt["ticks"] == t["ticks"] == 200
+        assert {"lateness_p50_us", "lateness_p99_us", "lateness_max_us", "overruns"} <= set(rt)
+        assert sum(rt["lateness_histogram_us"].values()) == 200
+    assert summary["realtime_run"]["ticks"] == 200 + 2 * 200

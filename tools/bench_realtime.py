@@ -1,11 +1,13 @@
 """Benchmark: the real-time 1 kHz loop on the simulated backend, against an empty paced loop.
 
-Runs, in the same process and one after the other, (1) an empty loop paced by the same
-``DeadlinePacer`` and (2) the full control tick (learning on) paced at the robot's period, each for
-``--seconds``.  Prints lateness p50 / p99 / max and overruns for both; the targets (DESIGN.md) are
-p99 lateness <= 100 µs and overruns no more than twice those of the empty loop.
+The full control tick (learning on) and an empty loop are paced by the same ``DeadlinePacer`` in
+alternating blocks of ``--block`` seconds (``--seconds`` of each in all), so both see the same
+host conditions; the machine's own stalls (here: one of 1-3 ms every 5.12 s, in both loops) fall
+on both.  Prints lateness p50 / p99 / max and overruns (ticks that started more than one period
+late) for both; the targets (DESIGN.md) are p99 lateness <= 100 µs and overruns no more than twice
+those of the empty loop.
 
-    python tools/bench_realtime.py [--seconds 60]
+    python tools/bench_realtime.py [--seconds 60] [--block 5]
 """
 from __future__ import annotations
 
@@ -26,53 +28,62 @@ from stack.trajectory import Trajectory
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def empty_loop(period_s: float, ticks: int) -> dict:
-    pacer = DeadlinePacer(period_s, ticks)
-    gc.collect()
-    gc.disable()
-    pacer.start()
-    for _ in range(ticks):
-        pacer.wait()
-    gc.enable()
-    return pacer.report()
-
-
-def control_loop(cfg: dict, ticks: int) -> dict:
-    io = SimServoIO(cfg["robot"])
-    loop = ControlLoop(cfg, io)
-    theta0 = loop.start()
-    traj = Trajectory(cfg["trajectory"])
-    pos, vel, _ = traj.sample(np.arange(ticks) * loop.period_s)
-    # warm up (JIT, caches) outside the measured segment: the runner's PD-only lead-in
-    lead = int(traj.period_s / loop.period_s)
-    loop.run_segment(*lead_in(traj, theta0, lead, loop.period_s), nn_output=False, learning=False)
-    seg = loop.run_segment(pos, vel, nn_output=True, learning=True, pacer=DeadlinePacer(loop.period_s, ticks))
-    io.close()
-    if seg.fault is not None:
-        raise SystemExit(f"run faulted: {seg.fault}")
-    return seg.pacing
+def summarise(lateness_s: np.ndarray, overruns: int) -> dict:
+    us = lateness_s * 1e6
+    return {"ticks": int(us.size), "lateness_p50_us": float(np.percentile(us, 50)),
+            "lateness_p99_us": float(np.percentile(us, 99)), "lateness_max_us": float(us.max()),
+            "overruns": int(overruns)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--seconds", type=float, default=60.0, help="of each loop, in all")
+    ap.add_argument("--block", type=float, default=5.0, help="seconds per alternating block")
     ap.add_argument("--config", default=str(ROOT / "configs" / "paper_simulation.yaml"))
-    ap.add_argument("--json", action="store_true", help="print the raw reports as JSON")
+    ap.add_argument("--json", action="store_true", help="print the raw figures as JSON")
     args = ap.parse_args()
     cfg = load_config(args.config, ["trials.lead_in_periods=0"])
     period = cfg["robot"]["period_s"]
-    ticks = int(args.seconds / period)
-    empty = empty_loop(period, ticks)
-    full = control_loop(cfg, ticks)
+    block = int(args.block / period)
+    blocks = max(1, int(round(args.seconds / args.block)))
+    io = SimServoIO(cfg["robot"])
+    loop = ControlLoop(cfg, io)
+    theta0 = loop.start()
+    traj = Trajectory(cfg["trajectory"])
+    lead = int(traj.period_s / period)       # the runner's PD-only lead-in, unpaced: warms up too
+    loop.run_segment(*lead_in(traj, theta0, lead, period), nn_output=False, learning=False)
+    late = {"empty": [], "control": []}
+    over = {"empty": 0, "control": 0}
+    t_traj = 0
+    for _ in range(blocks):
+        empty = DeadlinePacer(period, block)
+        gc.disable()
+        empty.start()
+        for _ in range(block):
+            empty.wait()
+        gc.enable()
+        late["empty"].append(empty.lateness_s.copy())
+        over["empty"] += empty.overruns
+        pos, vel, _ = traj.sample((t_traj + np.arange(block)) * period)
+        t_traj += block
+        pacer = DeadlinePacer(period, block)
+        seg = loop.run_segment(pos, vel, nn_output=True, learning=True, pacer=pacer)
+        if seg.fault is not None:
+            raise SystemExit(f"run faulted: {seg.fault}")
+        late["control"].append(pacer.lateness_s.copy())
+        over["control"] += seg.pacing["overruns"]
+    io.close()
+    res = {k: summarise(np.concatenate(v), over[k]) for k, v in late.items()}
     if args.json:
-        print(json.dumps({"empty": empty, "control": full}, indent=1))
-    for name, r in (("empty paced loop", empty), ("control loop (learning on)", full)):
+        print(json.dumps(res, indent=1))
+    for name, key in (("empty paced loop", "empty"), ("control loop (learning on)", "control")):
+        r = res[key]
         print(f"{name:28s} {r['ticks']:>7} ticks  lateness p50 {r['lateness_p50_us']:6.1f} us  "
               f"p99 {r['lateness_p99_us']:7.1f} us  max {r['lateness_max_us']:8.1f} us  overruns {r['overruns']}")
-    ok_p99 = full["lateness_p99_us"] <= 100.0
-    ok_over = full["overruns"] <= 2 * max(empty["overruns"], 0) or full["overruns"] == 0
-    print(f"p99 <= 100 us: {'met' if ok_p99 else 'NOT met'}; overruns <= 2x empty loop's "
-          f"({full['overruns']} vs {empty['overruns']}): {'met' if ok_over else 'NOT met'}")
+    ok_p99 = res["control"]["lateness_p99_us"] <= 100.0
+    ok_over = res["control"]["overruns"] <= 2 * res["empty"]["overruns"] or res["control"]["overruns"] == 0
+    print(f"p99 <= 100 us: {'met' if ok_p99 else 'NOT met'}; overruns <= 2x the empty loop's "
+          f"({res['control']['overruns']} vs {res['empty']['overruns']}): {'met' if ok_over else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -149,6 +149,9 @@ class AdeptPlant:
         self.initial = np.radians(initial_deg) if initial_deg is not None else np.zeros(2)
         self.ticks = 0
         self.reset()
+        # compile / load the kernels now, not in the first (possibly paced) tick
+        step_plant(self.params, np.zeros(2), self.x.copy(), self.period_s, self.substeps, self._work.copy())
+        encoder_counts(self.x, self.counts_per_rad, self.counter_bits, self._noise, np.zeros(2, dtype=np.int64))
 
     @property
     def theta(self) -> np.ndarray:
