@@ -37,19 +37,21 @@ def test_learning_step_is_the_gradient_of_E(activation: str, bias: bool, seed: i
         e = e0 - b @ (u - u0)                  # q(w) = q0 + b (u_n(w) − u_n(w0))
         return 0.5 * float(e @ e)
 
-    h = 1e-6
-    grad_W = np.zeros_like(W0)
-    for idx in np.ndindex(W0.shape):
-        Wp, Wm = W0.copy(), W0.copy()
-        Wp[idx] += h
-        Wm[idx] -= h
-        grad_W[idx] = (energy(Wp, V0) - energy(Wm, V0)) / (2 * h)
-    grad_V = np.zeros_like(V0)
-    for idx in np.ndindex(V0.shape):
-        Vp, Vm = V0.copy(), V0.copy()
-        Vp[idx] += h
-        Vm[idx] -= h
-        grad_V[idx] = (energy(W0, Vp) - energy(W0, Vm)) / (2 * h)
+    def numeric_gradient(which: str) -> np.ndarray:
+        base = W0 if which == "W" else V0
+        grad = np.zeros_like(base)
+        h = 1e-6
+        for idx in np.ndindex(base.shape):
+            plus, minus = base.copy(), base.copy()
+            plus[idx] += h
+            minus[idx] -= h
+            if which == "W":
+                grad[idx] = (energy(plus, V0) - energy(minus, V0)) / (2 * h)
+            else:
+                grad[idx] = (energy(W0, plus) - energy(W0, minus)) / (2 * h)
+        return grad
+
+    grad_W, grad_V = numeric_gradient("W"), numeric_gradient("V")
 
     net.learn(e0, b)
     np.testing.assert_allclose(net.V - V0, -net.gamma[None, :] * grad_V, rtol=1e-5, atol=1e-10)  # eq. (12)
