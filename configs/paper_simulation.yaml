@@ -12,9 +12,9 @@ controller:
     kp: [0.6, 0.1]                # P
     kv: [0.8, 0.3]                # P
     ki: [0.0, 0.0]                # P: PD
-  velocity:                       # 2^18 counts/rev: a light low-pass is enough; measured best in
-    kind: lowpass                 # closed loop for this set-up (docs/velocity.md, docs/reproduction.md)
-    cutoff_hz: 100.0
+  velocity:                       # 2^18 counts/rev: a light low-pass is enough.  The Kalman default
+    kind: lowpass                 # tracks a little better by trial 4, but with the learning law's model
+    cutoff_hz: 100.0              # 30 % wrong its learning curve rises once by 6 % (docs/velocity.md)
   network:
     hidden: 4                     # P: 4-4-2
     gamma: [0.07, 0.04]           # P: γ_j1, γ_j2
