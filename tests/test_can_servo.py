@@ -226,6 +226,11 @@ def test_log_file_decodes_completely_against_the_dbc(channel: str, tmp_path) -> 
                          input=path.read_text(), capture_output=True, text=True, check=True).stdout
     lines = out.splitlines()
     assert len(lines) == len(frames) and not any("Unknown frame id" in line for line in lines)
+    # and python-can's player replays it, every frame
+    played = subprocess.run([sys.executable, "-m", "can.player", "-i", "virtual", "-c", f"{channel}-replay",
+                             "-v", "--ignore-timestamps", str(path)], capture_output=True, text=True,
+                            check=True, timeout=120).stdout
+    assert sum(1 for line in played.splitlines() if "ID:" in line) == len(frames)
 
 
 def test_realtime_mode_with_the_drive_on_its_own_thread_gives_the_same_counts(channel: str) -> None:
