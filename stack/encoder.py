@@ -40,6 +40,14 @@ def _to_rad(total: np.ndarray, rad_per_count: np.ndarray, offset: np.ndarray, ou
         out[j] = offset[j] + total[j] * rad_per_count[j]
 
 
+@njit
+def _decode(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int,
+            rad_per_count: np.ndarray, offset: np.ndarray, out: np.ndarray) -> None:
+    """One tick: unwrap, then convert to radians (one kernel call on the hot path)."""
+    _unwrap(counts, last, total, bits)
+    _to_rad(total, rad_per_count, offset, out)
+
+
 class EncoderDecoder:
     """Turns raw wrapping counts into unwrapped joint angles in radians."""
 
@@ -70,6 +78,5 @@ class EncoderDecoder:
 
     def update(self, counts: np.ndarray) -> np.ndarray:
         """Read ``counts`` (int64 array); returns the unwrapped angles (rad), updated in place."""
-        _unwrap(counts, self._last, self._total, self.bits)
-        _to_rad(self._total, self.rad_per_count, self._offset, self.theta)
+        _decode(counts, self._last, self._total, self.bits, self.rad_per_count, self._offset, self.theta)
         return self.theta

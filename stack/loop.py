@@ -117,11 +117,12 @@ class ControlLoop:
         self.estop_latched = False
         self.faults: list[Fault] = []
         self._last_time = 0.0
-        self._warm_up()
 
-    def _warm_up(self) -> None:
+    def warm_up(self) -> None:
         """Call every kernel of the tick once on scratch copies, so that compiling or loading the
-        compiled code (tens of ms) happens here, not inside the first paced ticks."""
+        compiled code (tens of ms) happens here, not inside the first paced ticks.  For real-time
+        runs only: in simulated time the first tick's latency does not matter (and, measured, the
+        simulated-time tick rate is a few % higher without it)."""
         n = self.n
         theta, vel = np.zeros(n), np.zeros(n)
         rows = np.zeros((1, n))

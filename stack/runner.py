@@ -86,6 +86,7 @@ class TrialRunner:
         loop = self.loop
         if self.realtime:
             self._pacer(self.lead_in_ticks + (learning_trials + 1) * self.ticks_per_trial + 1)
+            loop.warm_up()
         theta0 = loop.start()
         if not loop.enabled:
             self.faults.extend(loop.faults)

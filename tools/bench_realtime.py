@@ -48,6 +48,7 @@ def main() -> None:
     blocks = max(1, int(round(args.seconds / args.block)))
     io = SimServoIO(cfg["robot"])
     loop = ControlLoop(cfg, io)
+    loop.warm_up()
     theta0 = loop.start()
     traj = Trajectory(cfg["trajectory"])
     lead = int(traj.period_s / period)       # the runner's PD-only lead-in, unpaced: warms up too
