@@ -153,7 +153,8 @@ class _Window:
 
 
 @njit
-def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray) -> None:
+def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray) -> tuple:
+    """Append a sample to the ring buffer; returns (capacity, samples held, index of the newest)."""
     n = times.shape[0]
     newest = state[0]
     nxt = (newest + 1) % n
@@ -163,6 +164,7 @@ def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, stat
     state[0] = nxt
     if state[1] < n:
         state[1] += 1
+    return n, state[1], nxt
 
 
 @njit
@@ -170,10 +172,7 @@ def _lsq_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, 
               vel: np.ndarray) -> None:
     if dt <= 0.0:
         return
-    _push(theta, dt, buf, times, state)
-    n = times.shape[0]
-    m = state[1]
-    newest = state[0]
+    n, m, newest = _push(theta, dt, buf, times, state)
     t0 = times[newest]
     if m < 2:
         return
@@ -219,10 +218,7 @@ def _foaw_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray,
     # and the oldest sample of the window passes within ±d of every sample between them.
     if dt <= 0.0:
         return
-    _push(theta, dt, buf, times, state)
-    n = times.shape[0]
-    m = state[1]
-    newest = state[0]
+    n, m, newest = _push(theta, dt, buf, times, state)
     tk = times[newest]
     for j in range(theta.shape[0]):
         yk = buf[j, newest]
