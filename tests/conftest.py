@@ -4,8 +4,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from stack.config import load_config
+
+# property tests are deterministic too: the same examples on every run and machine
+settings.register_profile("servostack", derandomize=True, print_blob=True)
+settings.load_profile("servostack")
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
