@@ -55,13 +55,3 @@ class DacQuantizer:
         # compile / load the kernel now, not in the first (possibly paced) tick
         quantize_to_volts(np.zeros(1), self.mid, self.lsb, self.lo_count, self.hi_count,
                           np.zeros(1, dtype=np.int64), np.zeros(1))
-
-    def to_counts(self, volts: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Quantize ``volts`` into ``out`` (int64); non-finite values become 0 V."""
-        quantize(volts, self.mid, self.lsb, self.lo_count, self.hi_count, out)
-        return out
-
-    def to_volts(self, counts: np.ndarray, out: np.ndarray) -> np.ndarray:
-        np.multiply(counts, self.lsb, out=out)
-        out += self.mid
-        return out

@@ -110,7 +110,6 @@ class ControlLoop:
         self.u_sum = np.zeros(n)
         self.u = np.zeros(n)
         self._zero = np.zeros(n)
-        self.tick = 0                  # ticks since enable
         self.enabled = False
         self.learning_frozen = False
         self.stop_requested: Fault | None = None
@@ -299,7 +298,6 @@ class ControlLoop:
         if gc_was_enabled:
             gc.enable()
         self._last_time = last_t
-        self.tick += k
         if fault is not None:
             fault = self._describe(fault)
             self.safe_stop(fault)

@@ -58,7 +58,3 @@ def flattening_trial(rms_by_trial: list[list[float]], tolerance: float = 0.05) -
                 break
         out.append(found)
     return out
-
-
-def finite_or_none(values: list[float]) -> list[float | None]:
-    return [v if math.isfinite(v) else None for v in values]

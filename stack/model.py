@@ -51,7 +51,3 @@ class NominalModel:
         self.coupled = bool(coupled)
         self.params = np.array([self.a1, self.a2, self.a3])
         self.out = np.zeros((2, 2))
-
-    def inverse(self, theta: np.ndarray) -> np.ndarray:
-        inverse_inertia(theta[1], self.a1, self.a2, self.a3, self.k, self.coupled, self.out)
-        return self.out

@@ -76,14 +76,6 @@ def learn(e: np.ndarray, b: np.ndarray, x: np.ndarray, f: np.ndarray, W: np.ndar
             W[i, j] += lam * dv[j] * x[i]
 
 
-@njit
-def all_finite(a: np.ndarray) -> bool:
-    for v in a.ravel():
-        if not np.isfinite(v):
-            return False
-    return True
-
-
 class NeuralController:
     """The 2n-l-m network with its weights, scratch buffers and the learning law."""
 
@@ -126,14 +118,8 @@ class NeuralController:
         learn(e, b, self.x, self.f, self.W, self.V, self.gamma, self.lam, self.bipolar, self._g,
               self._delta)
 
-    def weights_finite(self) -> bool:
-        return all_finite(self.W) and all_finite(self.V)
-
     def weight_norm(self) -> float:
         return float(math.sqrt(float((self.W ** 2).sum() + (self.V ** 2).sum())))
-
-    def get_weights(self) -> dict[str, np.ndarray]:
-        return {"W": self.W.copy(), "V": self.V.copy()}
 
     def set_weights(self, W: np.ndarray, V: np.ndarray) -> None:
         if W.shape != self.W.shape or V.shape != self.V.shape:

@@ -120,19 +120,16 @@ class SafetySupervisor:
     """Holds the limits of a validated ``safety`` section for one robot."""
 
     def __init__(self, section: dict, robot: dict, volt_limit: np.ndarray) -> None:
-        limits = np.radians(np.asarray(robot["kinematics"]["joint_limits_deg"], dtype=np.float64))
+        joint = np.radians(np.asarray(robot["kinematics"]["joint_limits_deg"], dtype=np.float64))
         margin = math.radians(section["position_margin_deg"])
-        self.pos_lo = limits[:, 0] + margin
-        self.pos_hi = limits[:, 1] - margin
-        self.vel_max = np.radians(np.asarray(section["velocity_limit_deg_s"], dtype=np.float64))
         fe = section["following_error"]
-        self.fe_min = np.radians(np.asarray(fe["min_deg"], dtype=np.float64))
-        self.fe_per_speed = float(fe["per_speed_s"])
+        fe_min = np.radians(np.asarray(fe["min_deg"], dtype=np.float64))
+        self.limits = np.array([joint[:, 0] + margin, joint[:, 1] - margin,        # rows: see POS_LO ...
+                                np.radians(np.asarray(section["velocity_limit_deg_s"], dtype=np.float64)),
+                                fe_min, np.full(len(fe_min), float(fe["per_speed_s"]))])
         self.volt_limit = np.asarray(volt_limit, dtype=np.float64)
         self.nn_budget = self.volt_limit * float(section["nn_budget_fraction"])
         self.weight_norm_max = float(section["weight_norm_max"])
-        self.limits = np.array([self.pos_lo, self.pos_hi, self.vel_max, self.fe_min,
-                                np.full(len(self.fe_min), self.fe_per_speed)])
         self.where = np.zeros(1, dtype=np.int64)
 
     @staticmethod
