@@ -52,6 +52,16 @@ class DacQuantizer:
         self.lsb = (hi - lo) / float(1 << self.bits)
         self.lo_count = -(1 << (self.bits - 1))
         self.hi_count = (1 << (self.bits - 1)) - 1
-        # compile / load the kernel now, not in the first (possibly paced) tick
-        quantize_to_volts(np.zeros(1), self.mid, self.lsb, self.lo_count, self.hi_count,
-                          np.zeros(1, dtype=np.int64), np.zeros(1))
+        self.quantize(np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1))   # compile / load now
+
+    def quantize(self, volts: np.ndarray, counts: np.ndarray, applied: np.ndarray) -> bool:
+        """D/A counts for ``volts`` into ``counts``, the voltage put out into ``applied``; False if any
+        command was non-finite (it is put out as 0 V)."""
+        return quantize_to_volts(volts, self.mid, self.lsb, self.lo_count, self.hi_count, counts, applied)
+
+    def volts(self, count: int) -> float:
+        """The voltage the converter puts out for one count value (as ``quantize_to_volts`` does)."""
+        return self.mid + count * self.lsb
+
+    def in_range(self, count: int) -> bool:
+        return self.lo_count <= count <= self.hi_count

@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from drivers.can import create as create_can  # noqa: E402
+from drivers.can.busload import cyclic_load  # noqa: E402
 from drivers.sim import create as create_sim  # noqa: E402
 from stack.config import load_config  # noqa: E402
 from stack.servoio import ServoIO  # noqa: E402
@@ -65,7 +66,7 @@ def main() -> int:
         can_rates.append(cycles_per_s(create_can(robot, channel=f"bench-{os.getpid()}-{run}"), args.ticks, run))
         sim_rates.append(cycles_per_s(create_sim(robot), args.ticks, run))
     can_median, sim_median = statistics.median(can_rates), statistics.median(sim_rates)
-    load = create_can(robot).load
+    load = cyclic_load(robot["joints"], robot["period_s"], 1_000_000)
     print(f"machine: {os.cpu_count()} cores; {args.runs} runs x {args.ticks} ticks")
     print(f"lockstep CAN read+write : median {can_median:9.0f} ticks/s  "
           f"(runs: {', '.join(f'{r:.0f}' for r in can_rates)})  target >= 5000")

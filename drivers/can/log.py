@@ -17,7 +17,6 @@ class CanLog:
         except (OSError, ValueError) as exc:
             raise ConfigError(f"cannot write the CAN log {path!r}: {exc}", "driver.options.log_file") from None
         self.channel = channel
-        self.path = path
 
     def sent(self, msg: can.Message) -> None:
         copy = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,

@@ -47,7 +47,6 @@ DLC = {
     Command.SET_WATCHDOG: 2, Command.GET_WATCHDOG: 0, Command.WATCHDOG: 2,
 }
 
-DRIVE_SENT = frozenset({Command.FEEDBACK, Command.HEARTBEAT, Command.WATCHDOG})
 BROADCAST_COMMANDS = frozenset({Command.SYNC, Command.ESTOP})   # valid with node 0
 
 
@@ -64,7 +63,6 @@ class DriveState(enum.IntEnum):
 STATUS_STATE_MASK = 0x07
 STATUS_FAULT = 0x08
 STATUS_FRESH = 0x10
-STATUS_RESERVED = 0xE0
 
 # drive fault codes carried on the heartbeat: the numeric values of stack.servoio.FaultCode
 DRIVE_FAULT_CODES = frozenset(int(code) for code in FaultCode)

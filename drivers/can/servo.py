@@ -28,10 +28,10 @@ from drivers.can import codec
 from drivers.can.bus import Frame, open_bus
 from drivers.can.busload import cyclic_load
 from drivers.can.log import CanLog
-from drivers.can.protocol import (SYNC_ID, TICK_MODULUS, STATUS_FAULT, STATUS_STATE_MASK, Command,
+from drivers.can.protocol import (DLC, SYNC_ID, TICK_MODULUS, STATUS_FAULT, STATUS_STATE_MASK, Command,
                                   DriveState, arbitration_id, fault_code_from_drive)
 from drivers.can.simdrive import DriveThread, SimulatedDrive
-from drivers.dac import DacQuantizer, quantize_to_volts
+from drivers.dac import DacQuantizer
 from drivers.sim.servo import spec_from_robot
 from stack.errors import BusError, DriveError
 from stack.servoio import Fault, FaultCode, Feedback, ServoIO
@@ -58,21 +58,17 @@ class CanServoIO(ServoIO):
         self._log: CanLog | None = None
         self.opened = False
         self.enabled = False
-        self.fault: Fault | None = None
-        self._tick = 0
-        self._resolved_tick = -1
+        # options read on every tick or frame, looked up once
+        self._feedback_timeout_s = options["feedback_timeout_s"]
+        self._missed_ticks_fault = options["missed_ticks_fault"]
+        self._send_retries = options["send_retries"]
+        self._send_backoff_s = options["send_backoff_s"]
         self._feedback = Feedback(time_s=0.0, counts=np.zeros(n, dtype=np.int64), fault=None)
-        self._got_tick = [-1] * n                 # the tick each joint's feedback last answered
         self._pending = 0
-        self._missed = [0] * n
-        self._last_echo = [-1] * n
-        self._drive_state = [DriveState.BOOT] * n
-        self._drive_fault = [FaultCode.NONE] * n
         self._watchdog_ms: list[int | None] = [None] * n
-        self._heard = [False] * n
+        self._reset_session()
         self._dac_counts = np.zeros(n, dtype=np.int64)
         self._volts = np.zeros(n)
-        self._zero = np.zeros(n)
         self._command = [Frame(arbitration_id=arbitration_id(node, Command.COMMAND),
                                      is_extended_id=False, data=bytearray(2)) for node in self.node_ids]
         self._sync = Frame(arbitration_id=SYNC_ID, is_extended_id=False, data=bytearray(2))
@@ -107,8 +103,6 @@ class CanServoIO(ServoIO):
                     f"{', '.join(map(str, silent))} on {opts['interface']} {opts['channel']} within "
                     f"{opts['presence_timeout_s']:g} s (is the drive running? try 'servostack drive CONFIG')")
             self.opened = True
-            self._tick = 0
-            self._resolved_tick = -1
             self._send_sync()                              # tick 0: the drives sample, nothing steps
         except BaseException:
             self._release()
@@ -120,10 +114,12 @@ class CanServoIO(ServoIO):
         self._heard = [False] * n
         self._drive_state = [DriveState.BOOT] * n
         self._drive_fault = [FaultCode.NONE] * n
-        self._got_tick = [-1] * n
+        self._got_tick = [-1] * n                 # the tick each joint's feedback last answered
         self._last_echo = [-1] * n
         self._missed = [0] * n
-        self.fault = None
+        self._tick = 0
+        self._resolved_tick = -1
+        self.fault: Fault | None = None
 
     def _start_simulated_drive(self) -> None:
         opts = self.options
@@ -236,7 +232,7 @@ class CanServoIO(ServoIO):
         """Wait for this tick's feedback from every node until the deadline; book-keep what is missing."""
         tick, got = self._tick, self._got_tick
         self._pending = sum(1 for t in got if t != tick)
-        deadline = time.perf_counter() + self.options["feedback_timeout_s"]
+        deadline = time.perf_counter() + self._feedback_timeout_s
         recv, handle = self.bus.recv, self._handle
         while self._pending:
             msg = recv(0.0)
@@ -255,7 +251,7 @@ class CanServoIO(ServoIO):
                 continue
             self.counters["frames_lost"] += 1
             self._missed[joint] += 1
-            if self._missed[joint] >= self.options["missed_ticks_fault"] and self.fault is None:
+            if self._missed[joint] >= self._missed_ticks_fault and self.fault is None:
                 self.fault = Fault(FaultCode.DRIVE_TIMEOUT, joint,
                                    f"no feedback from drive node {self.node_ids[joint]} for "
                                    f"{self._missed[joint]} ticks")
@@ -270,10 +266,8 @@ class CanServoIO(ServoIO):
     def write(self, volts: np.ndarray) -> None:
         if self.bus is None:
             return
-        d = self.dac
         if self.enabled:
-            if not quantize_to_volts(volts, d.mid, d.lsb, d.lo_count, d.hi_count, self._dac_counts,
-                                     self._volts):
+            if not self.dac.quantize(volts, self._dac_counts, self._volts):
                 if self.fault is None:
                     self.fault = Fault(FaultCode.NON_FINITE, None, "non-finite command written")
                 self._dac_counts[:] = 0
@@ -322,7 +316,7 @@ class CanServoIO(ServoIO):
         kind, joint = entry
         data = msg.data
         if kind == _FEEDBACK:
-            if len(data) != 7:
+            if len(data) != DLC[Command.FEEDBACK]:
                 counters["frames_malformed"] += 1
                 return
             raw_counts, echo, status = codec.FEEDBACK.unpack_from(data)
@@ -346,11 +340,9 @@ class CanServoIO(ServoIO):
             self._last_echo[joint] = echo
             self._feedback.counts[joint] = raw_counts
             if status & STATUS_FAULT and self.fault is None:
-                code = self._drive_fault[joint]
-                self.fault = Fault(code if code is not FaultCode.NONE else FaultCode.DRIVE_INTERNAL, joint,
-                                   f"drive node {self.node_ids[joint]} latched a fault")
+                self.fault = self._latched_fault(joint)
         elif kind == _HEARTBEAT:
-            if len(data) != 4:
+            if len(data) != DLC[Command.HEARTBEAT]:
                 counters["frames_malformed"] += 1
                 return
             state, code, ms = codec.HEARTBEAT.unpack_from(data)
@@ -362,13 +354,18 @@ class CanServoIO(ServoIO):
             self._drive_state[joint] = DriveState(state)
             self._drive_fault[joint] = fault_code_from_drive(code)
             if state == DriveState.FAULT and self.enabled and self.fault is None:
-                self.fault = Fault(self._drive_fault[joint] if code else FaultCode.DRIVE_INTERNAL, joint,
-                                   f"drive node {self.node_ids[joint]} latched a fault")
+                self.fault = self._latched_fault(joint)
         else:
-            if len(data) != 2:
+            if len(data) != DLC[Command.WATCHDOG]:
                 counters["frames_malformed"] += 1
                 return
             (self._watchdog_ms[joint],) = codec.WATCHDOG.unpack_from(data)
+
+    def _latched_fault(self, joint: int) -> Fault:
+        """The fault a drive node latched (its heartbeat's code; DRIVE_INTERNAL if it gave none)."""
+        code = self._drive_fault[joint]
+        return Fault(code if code is not FaultCode.NONE else FaultCode.DRIVE_INTERNAL, joint,
+                     f"drive node {self.node_ids[joint]} latched a fault")
 
     def _wait_for(self, done: Callable[[], bool], timeout_s: float) -> None:
         """Receive (servicing an in-process lockstep drive) until ``done()`` or the timeout."""
@@ -385,10 +382,10 @@ class CanServoIO(ServoIO):
 
     # ------------------------------------------------------------------ sending
 
-    def _send(self, msg: can.Message, retries: int | None = None) -> bool:
-        """Send with retries and doubling back-off; after the last failure report a BUS fault."""
-        retries = self.options["send_retries"] if retries is None else retries
-        backoff = self.options["send_backoff_s"]
+    def _send(self, msg: can.Message, report_fault: bool = True) -> bool:
+        """Send with retries and doubling back-off; after the last failure report a BUS fault
+        (in ``Feedback.fault``, during the cyclic phase) unless ``report_fault`` is false."""
+        retries, backoff = self._send_retries, self._send_backoff_s
         for attempt in range(retries + 1):
             try:
                 self.bus.send(msg)
@@ -399,7 +396,7 @@ class CanServoIO(ServoIO):
                         time.sleep(backoff * (1 << attempt))
                     continue
                 self.counters["send_failures"] += 1
-                if self.fault is None:
+                if report_fault and self.fault is None:
                     self.fault = Fault(FaultCode.BUS, None, f"CAN send failed after {retries} retries: {exc}")
                 return False
             self.counters["frames_sent"] += 1
@@ -410,11 +407,8 @@ class CanServoIO(ServoIO):
 
     def _send_checked(self, msg: can.Message) -> None:
         """A send outside the cyclic phase: failure is a :class:`BusError`."""
-        fault = self.fault
-        if not self._send(msg):
-            self.fault = fault
-            raise BusError(f"CAN send of {msg.arbitration_id:#05x} failed after "
-                           f"{self.options['send_retries']} retries")
+        if not self._send(msg, report_fault=False):
+            raise BusError(f"CAN send of {msg.arbitration_id:#05x} failed after {self._send_retries} retries")
         if self._service is not None:
             self._service()
 

@@ -32,7 +32,7 @@ import numpy as np
 from drivers.can import codec
 from drivers.can.bus import Frame, open_bus
 from drivers.can.options import validate as validate_options
-from drivers.can.protocol import (BROADCAST_NODE, ESTOP_ALL_ID, MAX_SYNC_GAP, SYNC_ID, TICK_MODULUS,
+from drivers.can.protocol import (DLC, ESTOP_ALL_ID, MAX_SYNC_GAP, SYNC_ID, TICK_MODULUS,
                                   Command, DriveState, arbitration_id, status_byte)
 from drivers.dac import DacQuantizer
 from drivers.sim.plant import AdeptPlant
@@ -57,9 +57,7 @@ class SimulatedDrive:
         except ValueError as exc:
             raise ConfigError(str(exc), "driver.options.substeps") from None
         self.period_s = self.plant.period_s
-        self._warm_up(robot, substeps)
-        dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
-        self._mid, self._lsb, self._lo, self._hi = dac.mid, dac.lsb, dac.lo_count, dac.hi_count
+        self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
         n = len(self.node_ids)
         self.state = [DriveState.BOOT] * n
         self.fault = [FaultCode.NONE] * n
@@ -82,7 +80,7 @@ class SimulatedDrive:
                          "frames_malformed": 0, "send_failures": 0, "syncs": 0, "resyncs": 0}
         self._feedback = [self._message(arbitration_id(node, Command.FEEDBACK), 7) for node in self.node_ids]
         self._heartbeat = [self._message(arbitration_id(node, Command.HEARTBEAT), 4) for node in self.node_ids]
-        self._handlers: dict[int, tuple[Callable[[int, bytearray], None], int]] = {}
+        self._handlers: dict[int, tuple[Callable[[int, bytearray], None], int, int]] = {}
         self._build_dispatch()
 
     # ------------------------------------------------------------------ set-up
@@ -91,13 +89,6 @@ class SimulatedDrive:
     def _message(arbitration: int, dlc: int) -> can.Message:
         return Frame(arbitration_id=arbitration, is_extended_id=False, data=bytearray(dlc))
 
-    @staticmethod
-    def _warm_up(robot: dict, substeps: int) -> None:
-        """Load the compiled plant kernels now, not on the first SYNC (a stall there trips watchdogs)."""
-        scratch = AdeptPlant(robot, substeps)
-        scratch.step(np.zeros(2))
-        scratch.read_counts(np.zeros(2, dtype=np.int64))
-
     def _build_dispatch(self) -> None:
         per_node = {Command.COMMAND: self._on_command, Command.ENABLE: self._on_enable,
                     Command.DISABLE: self._on_disable, Command.CLEAR_FAULT: self._on_clear_fault,
@@ -105,9 +96,9 @@ class SimulatedDrive:
                     Command.GET_WATCHDOG: self._on_get_watchdog}
         for joint, node in enumerate(self.node_ids):
             for command, handler in per_node.items():
-                self._handlers[arbitration_id(node, command)] = (handler, joint)
-        self._handlers[SYNC_ID] = (self._on_sync, -1)
-        self._handlers[ESTOP_ALL_ID] = (self._on_estop, -1)
+                self._handlers[arbitration_id(node, command)] = (handler, joint, DLC[command])
+        self._handlers[SYNC_ID] = (self._on_sync, -1, DLC[Command.SYNC])
+        self._handlers[ESTOP_ALL_ID] = (self._on_estop, -1, DLC[Command.ESTOP])
 
     def start(self) -> None:
         """Boot: every node goes to DISABLED and announces itself with a heartbeat."""
@@ -164,7 +155,10 @@ class SimulatedDrive:
             except codec.FrameError:
                 self.counters["frames_unknown"] += 1
             return
-        handler, joint = entry
+        handler, joint, dlc = entry
+        if len(msg.data) != dlc:                  # every frame's length is fixed by the protocol (DLC)
+            self.counters["frames_malformed"] += 1
+            return
         try:
             handler(joint, msg.data)
         except (codec.FrameError, ValueError, IndexError):
@@ -172,12 +166,7 @@ class SimulatedDrive:
 
     # ------------------------------------------------------------------ frame handlers
 
-    def _expect(self, data: bytearray, length: int) -> None:
-        if len(data) != length:
-            raise codec.FrameError(f"expected {length} data bytes, got {len(data)}")
-
     def _on_sync(self, _joint: int, data: bytearray) -> None:
-        self._expect(data, 2)
         (tick,) = codec.SYNC.unpack_from(data)
         self.counters["syncs"] += 1
         last = self._last_tick
@@ -216,18 +205,17 @@ class SimulatedDrive:
                 if limit_s > 0.0 and self._since_command_s[joint] + period > limit_s + 1e-9:
                     self._trip(joint, FaultCode.WATCHDOG)
             if self.state[joint] is DriveState.ENABLED:
-                volts[joint] = self._mid + self.command_counts[joint] * self._lsb   # as quantize_to_volts
+                volts[joint] = self.dac.volts(self.command_counts[joint])
             else:
                 volts[joint] = 0.0
             self._since_command_s[joint] += period
         self.plant.step(volts)
 
     def _on_command(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 2)
         (counts,) = codec.COMMAND.unpack_from(data)
         if self.state[joint] is not DriveState.ENABLED:
             return
-        if not self._lo <= counts <= self._hi:
+        if not self.dac.in_range(counts):
             self._trip(joint, FaultCode.OVER_VOLTAGE)
             return
         self.command_counts[joint] = counts
@@ -238,7 +226,6 @@ class SimulatedDrive:
         self._fresh[joint] = True
 
     def _on_enable(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 0)
         if self.state[joint] is DriveState.DISABLED:
             self.state[joint] = DriveState.ENABLED
             self.command_counts[joint] = 0              # the output starts at 0 V
@@ -248,33 +235,28 @@ class SimulatedDrive:
         self._send_heartbeat(joint)                     # acknowledges (or shows the refusal)
 
     def _on_disable(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 0)
         if self.state[joint] is DriveState.ENABLED:
             self.state[joint] = DriveState.DISABLED
         self.command_counts[joint] = 0
         self._send_heartbeat(joint)
 
     def _on_clear_fault(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 0)
         if self.state[joint] is DriveState.FAULT:
             self.state[joint] = DriveState.DISABLED
             self.fault[joint] = FaultCode.NONE
         self._send_heartbeat(joint)
 
     def _on_estop(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 0)
         for j in (range(len(self.node_ids)) if joint < 0 else (joint,)):
             self._trip(j, FaultCode.ESTOP)
 
     def _on_set_watchdog(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 2)
         (ms,) = codec.WATCHDOG.unpack_from(data)
         if self.state[joint] is not DriveState.ENABLED:     # never weakened while moving
             self.watchdog_ms[joint] = ms
         self._send_watchdog(joint)
 
     def _on_get_watchdog(self, joint: int, data: bytearray) -> None:
-        self._expect(data, 0)
         self._send_watchdog(joint)
 
     # ------------------------------------------------------------------ outputs
@@ -338,7 +320,7 @@ def serve(cfg: dict, interface: str | None = None, channel: str | None = None, b
     """
     robot = cfg["robot"]
     raw = cfg.get("driver", {}).get("options", {}) if cfg.get("driver", {}).get("name") == "can" else {}
-    opts = validate_options(raw or {}, robot)
+    opts = validate_options(raw, robot)
     interface = interface or opts["interface"]
     channel = channel or opts["channel"]
     bus = open_bus(interface, channel, bitrate or opts["bitrate"])

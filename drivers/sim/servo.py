@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.dac import DacQuantizer, quantize_to_volts
+from drivers.dac import DacQuantizer
 from drivers.sim.plant import AdeptPlant
-from stack.config import Mapping, Number, Vector, _MISSING
+from stack.config import Mapping, Number, Vector
 from stack.errors import ConfigError
 from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
 
@@ -51,7 +51,6 @@ class SimServoIO(ServoIO):
         n = self.spec.joints
         self._dac_counts = np.zeros(n, dtype=np.int64)
         self._volts = np.zeros(n)
-        self._zero = np.zeros(n)
         self._feedback = Feedback(time_s=0.0, counts=np.zeros(n, dtype=np.int64), fault=None)
         self.enabled = False
         self.opened = False
@@ -74,10 +73,8 @@ class SimServoIO(ServoIO):
         return fb
 
     def write(self, volts: np.ndarray) -> None:
-        d = self.dac
         if self.enabled:
-            if not quantize_to_volts(volts, d.mid, d.lsb, d.lo_count, d.hi_count, self._dac_counts,
-                                     self._volts):
+            if not self.dac.quantize(volts, self._dac_counts, self._volts):
                 self.fault = Fault(FaultCode.NON_FINITE, None, "non-finite command written")
                 self._volts[:] = 0.0
         else:
