@@ -37,10 +37,11 @@ from typing import Callable
 
 import numpy as np
 
-from stack.encoder import EncoderDecoder
 from stack.errors import ConfigError, FaultStop
+from stack.loop import ControlLoop
+from stack.model import inertia_matrix
 from stack.servoio import ServoIO
-from stack.velocity import LeastSquaresFit, make_estimator
+from stack.velocity import LeastSquaresFit
 
 MOTION_COUNTS = 2            # break-away: at least this many counts moved ...
 MOTION_RAD_S = 0.02          # ... and this speed (rad/s) in the ramp's direction
@@ -60,26 +61,24 @@ class _Bench:
 
     def __init__(self, cfg: dict, io: ServoIO) -> None:
         self.io = io
-        spec = io.spec
-        self.n = spec.joints
-        self.period = float(spec.period_s)
-        self.decoder = EncoderDecoder(spec.counts_per_rev, spec.counter_bits)
-        self.rad_per_count = self.decoder.rad_per_count.copy()
-        # the PD loops use the configured estimator; break-away detection a slower least-squares fit
-        self.pd_estimator = make_estimator(cfg["controller"]["velocity"], self.n, self.period,
-                                           rad_per_count=self.rad_per_count)
+        # the control loop's own blocks for this robot and driver: decoder, the configured estimator
+        # (for the PD moves), the PD gains and the voltage limit
+        loop = ControlLoop(cfg, io)
+        self.n = loop.n
+        self.period = loop.period_s
+        self.decoder = loop.encoder
+        self.rad_per_count = loop.encoder.rad_per_count
+        self.pd_estimator = loop.estimator
+        self.kp = loop.pid.kp * loop.pid.scale       # V/rad
+        self.kv = loop.pid.kv * loop.pid.scale       # V/(rad/s)
+        self.limit = loop.safety.volt_limit
+        # break-away detection uses a slower least-squares fit
         self.estimator = LeastSquaresFit(self.n, self.period, max(2, round(MOTION_WINDOW_S / self.period)))
-        ctl = cfg["controller"]
-        scale = 180.0 / math.pi if ctl["gain_units"] == "deg" else 1.0
-        self.kp = np.asarray(ctl["pid"]["kp"], dtype=np.float64) * scale       # V/rad
-        self.kv = np.asarray(ctl["pid"]["kv"], dtype=np.float64) * scale       # V/(rad/s)
-        self.limit = np.minimum(np.asarray(spec.volt_limit, dtype=np.float64),
-                                np.asarray(cfg["robot"]["volt_limit_V"], dtype=np.float64))
         dyn = cfg["robot"]["dynamics"]
         self.dynamics = (dyn["a1_kgm2"], dyn["a2_kgm2"], dyn["a3_kgm2"])
         self.theta = np.zeros(self.n)
-        self.velocity = np.zeros(self.n)       # detection estimate (slow, smooth)
-        self.pd_velocity = np.zeros(self.n)    # PD estimate (the configured estimator)
+        self.velocity = self.estimator.velocity        # detection estimate (slow, smooth), in place
+        self.pd_velocity = self.pd_estimator.velocity  # PD estimate (the configured estimator), in place
         self.time = 0.0
         self.u = np.zeros(self.n)
         self.hold = np.zeros(self.n)       # PD targets of the joints not under test
@@ -117,14 +116,12 @@ class _Bench:
         self.time = fb.time_s
         self.theta[:] = self.decoder.update(fb.counts)
         dt = dt if dt > 0 else self.period
-        self.velocity[:] = self.estimator.update(self.theta, dt)
-        self.pd_velocity[:] = self.pd_estimator.update(self.theta, dt)
+        self.estimator.update(self.theta, dt)          # updates self.velocity in place
+        self.pd_estimator.update(self.theta, dt)       # updates self.pd_velocity in place
 
     def coupling(self, joint: int) -> float:
         """M_jk / M_jj of the nominal two-link model at the present angles (k the other joint)."""
-        a1, a2, a3 = self.dynamics
-        c2 = math.cos(self.theta[1])
-        m11, m12, m22 = a1 + 2.0 * a3 * c2, a2 + a3 * c2, a2
+        m11, m12, m22 = inertia_matrix(self.theta[1], *self.dynamics)
         return m12 / m11 if joint == 0 else m12 / m22
 
     def pd(self, j: int, target: float, target_vel: float) -> float:
@@ -292,7 +289,6 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
             for pos in positions:
                 target = math.radians(pos)
                 for rep in range(repeats):
-                    bench.hold[:] = home
                     bench.move(j, target)
                     for direction in (1, -1):
                         bench.rest(j, 0.2)
@@ -324,7 +320,6 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
                 **({"band_right_V": _stats(band["right"]), "band_left_V": _stats(band["left"])}
                    if band_test else {}),
             })
-            bench.hold[j] = home[j]
             bench.move(j, home[j])
     finally:
         bench.stop()
@@ -375,8 +370,8 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
                             ref += vref * bench.period
                             bench.hold_others(j)
                             bench.u[j] = bench.pd(j, ref, vref)
-                            u_applied = float(np.clip(bench.u[j], -bench.limit[j], bench.limit[j]))
-                            bench.tick()
+                            bench.tick()                          # clips u to the limits, writes
+                            u_applied = float(bench.u[j])
                             if k >= steps // 3:       # the steady part: the last two thirds
                                 u_sum += u_applied
                                 w_sum += bench.velocity[j]

@@ -15,14 +15,18 @@ from stack.jit import njit
 
 
 @njit
+def inertia_matrix(theta2: float, a1: float, a2: float, a3: float) -> tuple[float, float, float]:
+    """M11, M12 = M21, M22 of the two-link SCARA inertia matrix M(θ) (eq. 1)."""
+    c2 = math.cos(theta2)
+    return a1 + 2.0 * a3 * c2, a2 + a3 * c2, a2
+
+
+@njit
 def inverse_inertia(theta2: float, a1: float, a2: float, a3: float, k: np.ndarray, coupled: bool,
                     out: np.ndarray) -> None:
     """out = L̄⁻¹(θ) = M(θ)⁻¹ K for the two-link SCARA (eqs. 22, 25); the decoupled (diagonal)
     model keeps only K_j / M_jj."""
-    c2 = math.cos(theta2)
-    m11 = a1 + 2.0 * a3 * c2
-    m12 = a2 + a3 * c2
-    m22 = a2
+    m11, m12, m22 = inertia_matrix(theta2, a1, a2, a3)
     if not coupled:
         out[0, 0] = k[0] / m11
         out[1, 1] = k[1] / m22
