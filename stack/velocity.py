@@ -84,9 +84,14 @@ class VelocityEstimator(abc.ABC):
         self.period_s = period_s
         self.velocity = np.zeros(joints)
 
-    @abc.abstractmethod
     def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """Re-sync to the measured state: the next update starts from ``theta`` (and ``velocity``)."""
+        self.velocity[:] = 0.0 if velocity is None else velocity
+        self._resync(np.asarray(theta, dtype=np.float64), velocity)
+
+    @abc.abstractmethod
+    def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
+        """Re-sync the estimator's own state (``self.velocity`` is already set)."""
 
     @abc.abstractmethod
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
@@ -116,9 +121,8 @@ class LowPassDifference(VelocityEstimator):
         self._dt_cached = -1.0
         self._alpha = 1.0
 
-    def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
+    def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._last[:] = theta
-        self.velocity[:] = 0.0 if velocity is None else velocity
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         if dt != self._dt_cached:   # exact discretisation of the first-order low-pass
@@ -193,17 +197,23 @@ def _lsq_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, 
         vel[j] = sty / stt
 
 
-class LeastSquaresFit(VelocityEstimator):
+class _WindowEstimator(VelocityEstimator):
+    """An estimator fitting lines through a ring buffer of the last samples."""
+
+    def __init__(self, joints: int, period_s: float, size: int) -> None:
+        super().__init__(joints, period_s)
+        self._buf = _Window(joints, size)
+
+    def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
+        self._buf.fill(theta, velocity, self.period_s)
+
+
+class LeastSquaresFit(_WindowEstimator):
     """Slope of the least-squares line through the last ``window`` samples (lag (n−1)T/2)."""
 
     def __init__(self, joints: int, period_s: float, window: int) -> None:
-        super().__init__(joints, period_s)
+        super().__init__(joints, period_s, int(window))
         self.window = int(window)
-        self._buf = _Window(joints, self.window)
-
-    def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
-        self._buf.fill(np.asarray(theta, dtype=np.float64), velocity, self.period_s)
-        self.velocity[:] = 0.0 if velocity is None else velocity
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         b = self._buf
@@ -239,17 +249,12 @@ def _foaw_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray,
         vel[j] = best
 
 
-class AdaptiveWindowFit(VelocityEstimator):
+class AdaptiveWindowFit(_WindowEstimator):
     """End-fit first-order adaptive window (FOAW): long windows when slow, short when fast."""
 
     def __init__(self, joints: int, period_s: float, max_window: int, bound_rad: np.ndarray) -> None:
-        super().__init__(joints, period_s)
-        self._buf = _Window(joints, int(max_window) + 1)
+        super().__init__(joints, period_s, int(max_window) + 1)
         self.bound = np.asarray(bound_rad, dtype=np.float64)
-
-    def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
-        self._buf.fill(np.asarray(theta, dtype=np.float64), velocity, self.period_s)
-        self.velocity[:] = 0.0 if velocity is None else velocity
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         b = self._buf
@@ -283,9 +288,8 @@ class TrackingLoop(VelocityEstimator):
         self.ki = 0.25 * self.kp * self.kp
         self._pos = np.zeros(joints)
 
-    def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
+    def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._pos[:] = theta
-        self.velocity[:] = 0.0 if velocity is None else velocity
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         _pll_step(theta, dt, self._pos, self.velocity, self.kp, self.ki)
@@ -382,11 +386,10 @@ class KalmanFilter(VelocityEstimator):
         self._tmp = np.zeros((n + 1, n))
         self._dt_cached = -1.0
 
-    def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
+    def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._state[:] = 0.0
         self._state[:, 0] = theta
-        self._state[:, 1] = 0.0 if velocity is None else velocity
-        self.velocity[:] = self._state[:, 1]
+        self._state[:, 1] = self.velocity
         self._cov[:] = 0.0
         t = self.period_s
         for k in range(self.order):     # about one count of uncertainty per derivative and sample
@@ -405,22 +408,15 @@ class KalmanFilter(VelocityEstimator):
 # ----------------------------------------------------------------------------- factory
 
 
-def make_estimator(section: dict, joints: int, period_s: float,
-                   rad_per_count: Sequence[float] | np.ndarray | None = None) -> VelocityEstimator:
+def make_estimator(section: dict, joints: int, period_s: float, *,
+                   rad_per_count: Sequence[float] | np.ndarray) -> VelocityEstimator:
     """Build the estimator a validated ``controller.velocity`` section names.
 
-    ``rad_per_count`` (the encoder resolution per joint) is needed by ``kalman`` and ``foaw``, whose
-    noise models are in counts; without it they assume 2^18 counts/rev and say so in a warning.
+    ``rad_per_count`` is the encoder resolution per joint (``kalman`` and ``foaw`` model their
+    noise in counts).
     """
     kind = section["kind"]
-    if rad_per_count is None:
-        resolution = np.full(joints, 2.0 * math.pi / 262144)
-        if kind in ("kalman", "foaw"):
-            import warnings
-            warnings.warn(f"velocity estimator {kind!r} built without the encoder resolution; "
-                          "assuming 2^18 counts/rev", RuntimeWarning, stacklevel=2)
-    else:
-        resolution = np.asarray(rad_per_count, dtype=np.float64)
+    resolution = np.asarray(rad_per_count, dtype=np.float64)
     if kind == "backward_difference":
         return LowPassDifference(joints, period_s, None)
     if kind == "lowpass":

@@ -89,4 +89,4 @@ def test_tracking_loop_stable_setting_is_accepted() -> None:
 def test_tracking_loop_checked_against_the_real_period_when_built() -> None:
     section = {"kind": "pll", "bandwidth_rad_s": 100.0}   # fine at 1 ms, unstable at 10 ms
     with pytest.raises(ConfigError, match="bandwidth_rad_s"):
-        make_estimator(section, 2, 0.01)
+        make_estimator(section, 2, 0.01, rad_per_count=[2.0 * math.pi / 4096] * 2)

@@ -127,34 +127,22 @@ def accuracy(section: dict, counts_per_rev: int, seed: int = 0) -> dict:
 def closed_loop(section: dict, counts_per_rev: int) -> list[float] | None:
     """Last-trial RMS position error (deg, per joint) of the paper simulation with this estimator."""
     try:
-        import stack.loop
         from stack.config import load_config
         from stack.runner import run_experiment
     except ImportError:
         return None
-    import functools
-    import warnings
     from pathlib import Path
-    # until the loop passes the encoder resolution to make_estimator itself
-    stack.loop.make_estimator = functools.partial(make_estimator,
-                                                  rad_per_count=[2.0 * math.pi / counts_per_rev] * 2)
     root = Path(__file__).resolve().parents[1]
     sets = ["controller.velocity={kind: backward_difference}",   # clears paper_simulation's keys
             f"robot.encoder.counts_per_rev=[{counts_per_rev}, {counts_per_rev}]",
             "output.timeseries=false", "output.figures=false"]
     raw_cfg = load_config(root / "configs" / "paper_simulation.yaml", sets)
     raw_cfg["controller"]["velocity"] = resolved(section, 2)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        summary = run_experiment(raw_cfg)
+    summary = run_experiment(raw_cfg)
     trials = summary["trials"]
     if len(trials) < raw_cfg["trials"]["count"] + 1:
         return [math.nan, math.nan]                      # stopped on a fault
     return list(trials[-1]["rms_position_error_deg"])
-
-
-def _yaml_inline(section: dict) -> str:
-    return "{" + ", ".join(f"{k}: {v}" for k, v in section.items()) + "}"
 
 
 def main(argv: list[str] | None = None) -> int:
