@@ -106,7 +106,7 @@ class ControlLoop:
         self.error_input = ctl["structure"] == "fig3"
         self.qd = np.zeros(2 * n)
         self.e = np.zeros(2 * n)
-        self.u_n = np.zeros(n)
+        self.u_n = self.network.output     # the network writes u_n here; the budget clips it in place
         self.u_sum = np.zeros(n)
         self.u = np.zeros(n)
         self._zero = np.zeros(n)
@@ -230,7 +230,6 @@ class ControlLoop:
         sup = self.safety
         qd, e, x, u_n, u_sum, u = self.qd, self.e, net.x, self.u_n, self.u_sum, self.u
         e_pos, e_vel, vd_now = e[:n], e[n:], qd[n:]
-        u_net = net.output
         W, V, wmax = net.W, net.V, sup.weight_norm_max
         limits, where, budget, volt_limit = sup.limits, sup.where, sup.nn_budget, sup.volt_limit
         period, error_input = self.period_s, self.error_input
@@ -273,8 +272,7 @@ class ControlLoop:
                 prepare(k, pos_d, vel_d, theta, vel, error_input, qd, e, x)
                 u_l = pid_update(e_pos, e_vel, vd_now, dt)                    # control: eq. (9)
                 if nn_output:
-                    fwd()                                                     # eq. (10)
-                    u_n[:] = u_net
+                    fwd()                                                     # eq. (10): into u_n
                 code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
                 if code:
                     fault = Fault(sup.fault_code(code), int(sup.where[0]), "")
