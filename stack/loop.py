@@ -220,9 +220,9 @@ class ControlLoop:
             return SegmentResult(0, 0.0, Fault(FaultCode.DRIVE_INTERNAL, None, "servo not enabled"), rec[:0])
         learning = learning and not self.learning_frozen
         nn_output = nn_output or learning
-        io, read, write = self.io, self.io.read, self.io.write
+        read, write = self.io.read, self.io.write
         enc_update, est_update = self.encoder.update, self.estimator.update
-        pid, pid_update = self.pid, self.pid.update
+        pid_update = self.pid.update
         net = self.network
         fwd, learn = net.forward, net.learn
         sens_update = self.sensitivity.update

@@ -5,8 +5,6 @@ network provides - above 0.5 it has "taken over" from the PD controller (paper Â
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from stack.loop import SIGNALS

@@ -10,13 +10,11 @@ Layout of ``--out DIR``:
 """
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from stack.atomic import write_json_atomic
 from stack.config import config_hash
 from stack.loop import SIGNALS
 from stack.weights import load_weights, save_weights
@@ -34,15 +32,6 @@ def to_output_units(record: np.ndarray, joints: int) -> np.ndarray:
     out = record.copy()
     out[:, 1:1 + 4 * joints] = np.degrees(out[:, 1:1 + 4 * joints])
     return out
-
-
-def write_json_atomic(path: Path, doc: dict) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=1, allow_nan=False, default=str)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _clean(value):
@@ -75,7 +64,7 @@ def write_results(out: Path, runner, summary: dict) -> None:
     if cfg["output"]["figures"] and runner.trials:
         from stack.figures import write_figures
         summary["figures"] = write_figures(out, runner.trials, n)
-    write_json_atomic(out / "summary.json", _clean(summary))
+    write_json_atomic(out / "summary.json", _clean(summary), indent=1, allow_nan=False, default=str)
 
 
 def resume_weights(runner, path: Path | str) -> None:

@@ -10,7 +10,6 @@ steady state.  Weights are carried from one trial to the next (the paper's "firs
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from pathlib import Path
 from typing import Callable

@@ -11,12 +11,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from stack.atomic import write_json_atomic
 from stack.errors import WeightsError
 
 FORMAT = "servostack-weights"
@@ -37,25 +37,7 @@ def save_weights(path: str | os.PathLike, W: np.ndarray, V: np.ndarray, *, shape
     doc = {"format": FORMAT, "version": VERSION, "servostack": __version__, "shape": list(shape),
            "bias": bool(bias), "config_hash": config_hash, "trials_learned": int(trials_learned),
            "W": w, "V": v, "checksum": _checksum(w, v)}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(doc, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    write_json_atomic(path, doc)
 
 
 def _matrix(doc: dict, key: str, rows: int, cols: int, path: Path) -> np.ndarray:

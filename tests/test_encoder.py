@@ -1,7 +1,6 @@
 """Counter wrap-around: any counter width, and no velocity spike when a 16-bit counter wraps."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from hypothesis import given, settings, strategies as st

@@ -12,8 +12,6 @@ from stack.runner import run_experiment
 from stack.servoio import FaultCode, ServoIO
 from stack.testing.faults import FaultPlan
 
-from conftest import ROOT
-
 FAST = ["output.figures=false", "trials.lead_in_periods=0"]
 
 

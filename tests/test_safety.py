@@ -20,7 +20,7 @@ from stack.errors import DriveError
 from stack.loop import SIGNALS, ControlLoop
 from stack.runner import run_experiment
 from stack.safety import SafetySupervisor, check_state, project_weights
-from stack.servoio import Fault, FaultCode
+from stack.servoio import FaultCode
 from stack.testing.faults import FaultInjectingServoIO, FaultPlan
 from stack.weights import save_weights
 
