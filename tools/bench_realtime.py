@@ -3,8 +3,8 @@
 The full control tick (learning on) and an empty loop are paced by the same ``DeadlinePacer`` in
 alternating blocks of ``--block`` seconds (``--seconds`` of each in all), so both see the same
 host conditions; the machine's own stalls (here: one of 1-3 ms every 5.12 s, in both loops) fall
-on both.  Prints lateness p50 / p99 / max and overruns (ticks that started more than one period
-late) for both; the targets (DESIGN.md) are p99 lateness <= 100 µs and overruns no more than twice
+on both.  Prints lateness p50 / p99 / max and overruns (``stack.pacing.lateness_figures``: wake-ups more
+than one period late) for both; the targets (DESIGN.md) are p99 lateness <= 100 µs and overruns no more than twice
 those of the empty loop.
 
     python tools/bench_realtime.py [--seconds 60] [--block 5]
@@ -21,18 +21,11 @@ import numpy as np
 from drivers.sim import SimServoIO
 from stack.config import load_config
 from stack.loop import ControlLoop
-from stack.pacing import DeadlinePacer
+from stack.pacing import DeadlinePacer, lateness_figures
 from stack.runner import lead_in
 from stack.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def summarise(lateness_s: np.ndarray, overruns: int) -> dict:
-    us = lateness_s * 1e6
-    return {"ticks": int(us.size), "lateness_p50_us": float(np.percentile(us, 50)),
-            "lateness_p99_us": float(np.percentile(us, 99)), "lateness_max_us": float(us.max()),
-            "overruns": int(overruns)}
 
 
 def main() -> None:
@@ -54,7 +47,6 @@ def main() -> None:
     lead = int(traj.period_s / period)       # the runner's PD-only lead-in, unpaced: warms up too
     loop.run_segment(*lead_in(traj, theta0, lead, period), nn_output=False, learning=False)
     late = {"empty": [], "control": []}
-    over = {"empty": 0, "control": 0}
     t_traj = 0
     for _ in range(blocks):
         empty = DeadlinePacer(period, block)
@@ -64,7 +56,6 @@ def main() -> None:
             empty.wait()
         gc.enable()
         late["empty"].append(empty.lateness_s.copy())
-        over["empty"] += empty.overruns
         pos, vel, _ = traj.sample((t_traj + np.arange(block)) * period)
         t_traj += block
         pacer = DeadlinePacer(period, block)
@@ -72,9 +63,8 @@ def main() -> None:
         if seg.fault is not None:
             raise SystemExit(f"run faulted: {seg.fault}")
         late["control"].append(pacer.lateness_s.copy())
-        over["control"] += seg.pacing["overruns"]
     io.close()
-    res = {k: summarise(np.concatenate(v), over[k]) for k, v in late.items()}
+    res = {k: lateness_figures(np.concatenate(v), period) for k, v in late.items()}
     if args.json:
         print(json.dumps(res, indent=1))
     for name, key in (("empty paced loop", "empty"), ("control loop (learning on)", "control")):
