@@ -83,8 +83,14 @@ def _floats(text: str) -> list[float]:
 
 
 def _load(args: argparse.Namespace) -> dict:
+    """The config of the command line; ``--driver`` switches driver, whose options start empty
+    (the config's belong to the other driver) and take the command line's ``--set``."""
     from stack.config import load_config
-    return load_config(args.config, args.set)
+    cfg = load_config(args.config, args.set)
+    driver = getattr(args, "driver", None)
+    if driver and driver != cfg["driver"]["name"]:
+        cfg = load_config(args.config, [f"driver.name={driver}", "driver.options={}", *args.set])
+    return cfg
 
 
 def _table(summary: dict) -> str:
@@ -108,17 +114,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.trials is not None and args.trials < 0:
         raise ConfigError(f"expected a non-negative integer, got {args.trials}", "--trials")
     cfg = _load(args)
-    if args.driver and args.driver != cfg["driver"]["name"]:
-        # another driver: its options start empty, then the command line's --set apply
-        from stack.config import load_config
-        cfg = load_config(args.config, [f"driver.name={args.driver}", "driver.options={}", *args.set])
     name = cfg["driver"]["name"]
     if args.can_log:
         cfg["driver"]["options"]["log_file"] = args.can_log
     out = Path(args.out) if args.out else Path("results") / cfg["name"]
     progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    runner = build_runner(cfg, driver_name=name, realtime=args.realtime, weights=args.weights,
-                          progress=progress)
+    runner = build_runner(cfg, realtime=args.realtime, weights=args.weights, progress=progress)
     received: list[int] = []
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -173,9 +174,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from stack import identify
 
     cfg = _load(args)
-    name = args.driver or cfg["driver"]["name"]
-    options = cfg["driver"]["options"] if name == cfg["driver"]["name"] else {}
-    io = create_driver(name, cfg["robot"], dict(options))
+    io = create_driver(cfg["driver"]["name"], cfg["robot"], dict(cfg["driver"]["options"]))
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
         if args.what == "deadzone":

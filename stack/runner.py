@@ -69,7 +69,6 @@ class TrialRunner:
         self.faults: list[Fault] = []
         self.trials_learned = 0
         self.lead_in_pacing: dict | None = None
-        self.driver_name = cfg["driver"]["name"]
         self.pacer: DeadlinePacer | None = None
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
@@ -133,10 +132,10 @@ class TrialRunner:
             summary["driver_stats"] = stats
         return TrialRecord(summary, seg.record)
 
-    def summary(self, driver_name: str) -> dict:
+    def summary(self) -> dict:
         rms = [t.summary["rms_position_error_deg"] for t in self.trials]
         out = {"config": self.cfg.get("_source", self.cfg.get("name")), "config_name": self.cfg["name"],
-               "config_hash": config_hash(self.cfg), "driver": driver_name, "period_s": self.period_s,
+               "config_hash": config_hash(self.cfg), "driver": self.cfg["driver"]["name"], "period_s": self.period_s,
                "realtime": self.realtime, "ticks_per_trial": self.ticks_per_trial,
                "trials": [t.summary for t in self.trials],
                "learning_flattens_after_trial": flattening_trial(rms),
@@ -149,18 +148,16 @@ class TrialRunner:
         return out
 
 
-def build_runner(cfg: dict, io: ServoIO | None = None, *, driver_name: str | None = None,
-                 realtime: bool = False, weights: Path | str | None = None,
+def build_runner(cfg: dict, io: ServoIO | None = None, *, realtime: bool = False,
+                 weights: Path | str | None = None,
                  progress: Progress | None = None) -> TrialRunner:
     """Create the driver (by name, through the registry) and the trial runner; load resumed weights."""
     from drivers.registry import create_driver
     from stack import results
 
-    name = driver_name or cfg["driver"]["name"]
     if io is None:
-        io = create_driver(name, cfg["robot"], dict(cfg["driver"]["options"]))
+        io = create_driver(cfg["driver"]["name"], cfg["robot"], dict(cfg["driver"]["options"]))
     runner = TrialRunner(cfg, io, realtime=realtime, progress=progress)
-    runner.driver_name = name
     if weights is not None:
         results.resume_weights(runner, weights)
     return runner
@@ -184,7 +181,7 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
             io.disable()
         finally:
             io.close()
-        summary = runner.summary(runner.driver_name)
+        summary = runner.summary()
         summary["run_wall_s"] = time.perf_counter() - wall0
         if out_dir is not None:
             results.write_results(Path(out_dir), runner, summary)
@@ -192,10 +189,8 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
 
 
 def run_experiment(cfg: dict, io: ServoIO | None = None, trials: int | None = None,
-                   out_dir: Path | str | None = None, *, driver_name: str | None = None,
-                   realtime: bool = False, weights: Path | str | None = None,
+                   out_dir: Path | str | None = None, *, realtime: bool = False, weights: Path | str | None = None,
                    progress: Progress | None = None) -> dict:
     """Run an experiment end to end and return its summary (written to ``out_dir`` if given)."""
-    runner = build_runner(cfg, io, driver_name=driver_name, realtime=realtime, weights=weights,
-                          progress=progress)
+    runner = build_runner(cfg, io, realtime=realtime, weights=weights, progress=progress)
     return execute(runner, trials, out_dir)

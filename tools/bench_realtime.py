@@ -3,9 +3,9 @@
 The full control tick (learning on) and an empty loop are paced by the same ``DeadlinePacer`` in
 alternating blocks of ``--block`` seconds (``--seconds`` of each in all), so both see the same
 host conditions; the machine's own stalls (here: one of 1-3 ms every 5.12 s, in both loops) fall
-on both.  Prints lateness p50 / p99 / max and overruns (``stack.pacing.lateness_figures``: wake-ups more
-than one period late) for both; the targets (DESIGN.md) are p99 lateness <= 100 µs and overruns no more than twice
-those of the empty loop.
+on both.  Prints lateness p50 / p99 / max and overruns (``stack.pacing.lateness_figures``:
+wake-ups more than one period late) for both; the targets (DESIGN.md) are p99 lateness <= 100 µs
+and overruns no more than twice those of the empty loop.
 
     python tools/bench_realtime.py [--seconds 60] [--block 5]
 """
