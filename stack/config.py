@@ -285,6 +285,12 @@ def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> 
     return cfg
 
 
+def validate_options(spec: Mapping, options: dict, robot: dict, prefix: str = "driver.options") -> dict:
+    """Validate a driver's ``driver.options`` against its own spec (per-joint vectors sized by the
+    robot); errors name ``driver.options.<key>``.  For drivers, built-in and third-party."""
+    return spec.validate(options, prefix, {"joints": robot["joints"], "period_s": robot["period_s"]})
+
+
 def config_hash(cfg: TMapping[str, Any]) -> str:
     """A stable hash of a resolved config (without its source path)."""
     clean = {k: v for k, v in cfg.items() if not k.startswith("_")}

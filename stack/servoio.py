@@ -74,6 +74,13 @@ class ServoSpec:
     period_s: float
     counter_bits: int
 
+    @classmethod
+    def from_robot(cls, robot: dict) -> "ServoSpec":
+        """The ServoSpec of a validated ``robot`` config section (what a driver's factory receives)."""
+        return cls(joints=robot["joints"], counts_per_rev=list(robot["encoder"]["counts_per_rev"]),
+                   volt_limit=list(robot["volt_limit_V"]), period_s=robot["period_s"],
+                   counter_bits=robot["encoder"]["counter_bits"])
+
     def __post_init__(self) -> None:
         if self.joints < 1:
             raise ValueError(f"ServoSpec.joints: expected at least 1, got {self.joints}")

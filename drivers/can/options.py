@@ -8,7 +8,8 @@ from __future__ import annotations
 from typing import Any
 
 from drivers.can.protocol import MAX_NODE, MIN_NODE
-from drivers.sim.servo import OPTIONS as SIM_OPTIONS, validate_options
+from drivers.sim.servo import OPTIONS as SIM_OPTIONS
+from stack.config import validate_options
 from stack.config import Bool, Mapping, Number, Spec, String, Vector
 from stack.errors import ConfigError
 

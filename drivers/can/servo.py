@@ -32,9 +32,8 @@ from drivers.can.protocol import (DLC, SYNC_ID, TICK_MODULUS, STATUS_FAULT, STAT
                                   DriveState, arbitration_id, fault_code_from_drive)
 from drivers.can.simdrive import DriveThread, SimulatedDrive
 from drivers.dac import DacQuantizer
-from drivers.sim.servo import spec_from_robot
 from stack.errors import BusError, DriveError
-from stack.servoio import Fault, FaultCode, Feedback, ServoIO
+from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
 
 _FEEDBACK, _HEARTBEAT, _WATCHDOG = 0, 1, 2
 _HALF_TICKS = TICK_MODULUS // 2
@@ -46,7 +45,7 @@ class CanServoIO(ServoIO):
     def __init__(self, robot: dict, options: dict) -> None:
         self.robot = robot
         self.options = options
-        self.spec = spec_from_robot(robot)
+        self.spec = ServoSpec.from_robot(robot)
         n = self.spec.joints
         self.node_ids: list[int] = list(options["node_ids"])
         self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])

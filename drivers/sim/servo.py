@@ -12,7 +12,7 @@ import numpy as np
 
 from drivers.dac import DacQuantizer
 from drivers.sim.plant import AdeptPlant
-from stack.config import Mapping, Number, Vector
+from stack.config import Mapping, Number, Vector, validate_options
 from stack.errors import ConfigError
 from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
 
@@ -24,25 +24,13 @@ OPTIONS = Mapping({
 })
 
 
-def spec_from_robot(robot: dict) -> ServoSpec:
-    """The ServoSpec of a validated ``robot`` config section."""
-    return ServoSpec(joints=robot["joints"], counts_per_rev=list(robot["encoder"]["counts_per_rev"]),
-                     volt_limit=list(robot["volt_limit_V"]), period_s=robot["period_s"],
-                     counter_bits=robot["encoder"]["counter_bits"])
-
-
-def validate_options(spec: Mapping, options: dict, robot: dict, prefix: str = "driver.options") -> dict:
-    """Validate a driver's options mapping; errors name ``driver.options.<key>``."""
-    return spec.validate(options, prefix, {"joints": robot["joints"]})
-
-
 class SimServoIO(ServoIO):
     """In-process simulated servo: D/A quantization and saturation, full plant, wrapping encoders."""
 
     def __init__(self, robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
                  initial_deg: list[float] | None = None) -> None:
         self.robot = robot
-        self.spec = spec_from_robot(robot)
+        self.spec = ServoSpec.from_robot(robot)
         try:
             self.plant = AdeptPlant(robot, substeps, noise_counts, seed, initial_deg)
         except ValueError as exc:

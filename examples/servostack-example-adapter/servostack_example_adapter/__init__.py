@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from stack import DriveError, Fault, Feedback, ServoIO, ServoSpec
-from stack.errors import ConfigError
+from stack.config import Any_, Mapping, Number, Vector, validate_options
 from stack.servoio import FaultCode
 
 __all__ = ["LoopbackServoIO", "create"]
@@ -98,26 +98,19 @@ class LoopbackServoIO(ServoIO):
         self.opened = False
 
 
-def _per_joint(name: str, value: object, joints: int) -> list[float]:
-    values = [value] * joints if isinstance(value, (int, float)) else value
-    if (not isinstance(values, (list, tuple)) or len(values) != joints
-            or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in values)):
-        raise ConfigError(f"expected {joints} positive numbers (one per joint), got {value!r}",
-                          f"driver.options.{name}")
-    return [float(v) for v in values]
+OPTIONS = Mapping({
+    "inertia_kgm2": Vector(Number(positive=True), "joints", [8.0, 1.3]),
+    "torque_per_volt": Vector(Number(positive=True), "joints", [15.0, 5.0]),
+    "viscous_Nms_per_rad": Vector(Number(positive=True), "joints", [2.0, 0.5]),
+    "drive_fault_after_s": Any_(None, doc="report a drive fault after this many seconds (None: never)"),
+})
 
 
-def create(robot: dict, inertia_kgm2: object = (8.0, 1.3), torque_per_volt: object = (15.0, 5.0),
-           viscous_Nms_per_rad: object = (2.0, 0.5), drive_fault_after_s: float | None = None) -> LoopbackServoIO:
+def create(robot: dict, **options: object) -> LoopbackServoIO:
     """Entry point: ``create(robot=..., **driver.options)``; options are validated here."""
-    n = robot["joints"]
-    spec = ServoSpec(joints=n, counts_per_rev=list(robot["encoder"]["counts_per_rev"]),
-                     volt_limit=list(robot["volt_limit_V"]), period_s=robot["period_s"],
-                     counter_bits=robot["encoder"]["counter_bits"])
-    if drive_fault_after_s is not None and not (isinstance(drive_fault_after_s, (int, float))
-                                                and drive_fault_after_s >= 0):
-        raise ConfigError(f"expected a non-negative number of seconds, got {drive_fault_after_s!r}",
-                          "driver.options.drive_fault_after_s")
-    return LoopbackServoIO(spec, _per_joint("inertia_kgm2", inertia_kgm2, n),
-                           _per_joint("torque_per_volt", torque_per_volt, n),
-                           _per_joint("viscous_Nms_per_rad", viscous_Nms_per_rad, n), drive_fault_after_s)
+    opts = validate_options(OPTIONS, dict(options), robot)
+    after = opts["drive_fault_after_s"]
+    if after is not None:
+        after = Number(min=0.0).validate(after, "driver.options.drive_fault_after_s", {})
+    return LoopbackServoIO(ServoSpec.from_robot(robot), opts["inertia_kgm2"], opts["torque_per_volt"],
+                           opts["viscous_Nms_per_rad"], after)
