@@ -26,7 +26,9 @@ from typing import Any, Callable, Iterator
 
 import pytest
 
+from drivers.registry import create_driver, load_factory
 from stack.config import load_config
+from stack.errors import ServostackError
 from stack.servoio import ServoIO
 
 _DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper_simulation.yaml"
@@ -55,29 +57,27 @@ def servostack_config() -> Callable[..., dict]:
 
 @pytest.fixture
 def sim_servo(servostack_config) -> Iterator[ServoIO]:
-    from drivers.sim import SimServoIO
-    io = SimServoIO(servostack_config()["robot"])
+    io = create_driver("sim", servostack_config()["robot"], {})
     try:
         yield io
     finally:
-        io.disable()
-        io.close()
+        _release([io])
 
 
 @pytest.fixture
 def can_servo(servostack_config) -> Iterator[Callable[..., ServoIO]]:
     """``can_servo(**options)``: a CanServoIO + in-process simulated drive on a private virtual bus."""
     try:
-        import drivers.can as can_driver
-    except ImportError as exc:  # python-can or the CAN driver missing
-        pytest.skip(f"the CAN driver is not importable: {exc}")
+        load_factory("can")
+    except ServostackError as exc:  # python-can or the CAN driver missing
+        pytest.skip(f"the CAN driver is not available: {exc}")
     opened: list[ServoIO] = []
     robot = servostack_config()["robot"]
 
     def make(**options: Any) -> ServoIO:
         opts = {"interface": "virtual", "channel": f"servostack-hil-{os.getpid()}-{next(_channels)}",
                 "simulated_drive": True, **options}
-        io = can_driver.create(robot, **opts)
+        io = create_driver("can", robot, opts)
         opened.append(io)
         return io
 
@@ -90,13 +90,12 @@ def can_servo(servostack_config) -> Iterator[Callable[..., ServoIO]]:
 @pytest.fixture
 def fault_injector(servostack_config) -> Iterator[Callable[..., ServoIO]]:
     """``fault_injector(io=None, plan=None, seed=0, **plan_fields)`` -> FaultInjectingServoIO."""
-    from drivers.sim import SimServoIO
     from stack.testing.faults import FaultInjectingServoIO, FaultPlan
     opened: list[ServoIO] = []
 
     def make(io: ServoIO | None = None, plan: FaultPlan | None = None, seed: int = 0,
              **plan_fields: Any) -> FaultInjectingServoIO:
-        inner = io if io is not None else SimServoIO(servostack_config()["robot"])
+        inner = io if io is not None else create_driver("sim", servostack_config()["robot"], {})
         wrapped = FaultInjectingServoIO(inner, plan or FaultPlan(**plan_fields), seed=seed)
         opened.append(wrapped)
         return wrapped
