@@ -82,7 +82,7 @@ class NativeCanFault(FaultInjectingServoIO):
 
     def read(self):
         if self.reads == self.native_tick:
-            self.injected.append(_injection(self.reads, self.native_kind))
+            self._inject(self.reads, self.native_kind, "native")
             if self.native_kind == "can_send_error":
                 import can
 
@@ -92,36 +92,31 @@ class NativeCanFault(FaultInjectingServoIO):
         return super().read()
 
 
-def _injection(tick: int, kind: str):
-    from stack.testing.faults import Injection
-    return Injection(tick, kind, "native")
-
-
 def plan_for(kind: str, rng: np.random.Generator, start: int, joints: int) -> tuple[FaultPlan, set, int]:
     """A random plan for ``kind`` from ``start``; the codes that count as detection; the tick bound."""
     joint = int(rng.integers(joints))
+    single = FaultPlan.single
     if kind == "drop":
         missed = int(rng.integers(1, 4))
-        return FaultPlan(drop_percent=100.0, start_tick=start, missed_ticks_fault=missed), \
-            {FaultCode.DRIVE_TIMEOUT}, missed - 1
+        return single("drop", start, missed_ticks_fault=missed), {FaultCode.DRIVE_TIMEOUT}, missed - 1
     if kind == "delay":
         missed = int(rng.integers(1, 4))
-        return FaultPlan(delay_ticks=int(rng.integers(1, 20)), start_tick=start, missed_ticks_fault=missed), \
+        return single("delay", start, delay_ticks=int(rng.integers(1, 20)), missed_ticks_fault=missed), \
             {FaultCode.DRIVE_TIMEOUT}, missed - 1
     if kind == "duplicate":
-        return FaultPlan(duplicate_percent=100.0, start_tick=start), {FaultCode.DRIVE_TIMEOUT}, 1
+        return single("duplicate", start), {FaultCode.DRIVE_TIMEOUT}, 1
     if kind == "corrupt":
-        return FaultPlan(corrupt_percent=100.0, start_tick=start, stop_tick=start + 1,
-                         joint=None if rng.random() < 0.5 else joint), LIMIT_CODES | {FaultCode.NON_FINITE}, 0
+        return single("corrupt", start, joint=None if rng.random() < 0.5 else joint), \
+            LIMIT_CODES | {FaultCode.NON_FINITE}, 0
     if kind == "glitch":
         size = int(np.exp(rng.uniform(np.log(MIN_GLITCH_COUNTS), np.log(2 ** 31 - 1))))
-        return FaultPlan(glitch_counts=size * (1 if rng.random() < 0.5 else -1), joint=joint, start_tick=start), \
+        return single("glitch", start, glitch_counts=size * (1 if rng.random() < 0.5 else -1), joint=joint), \
             LIMIT_CODES, 0
     if kind == "drive_fault":
         code = DRIVE_CODES[int(rng.integers(len(DRIVE_CODES)))]
-        return FaultPlan(drive_fault=True, drive_fault_code=code, joint=joint, start_tick=start), {code}, 0
+        return single("drive_fault", start, drive_fault_code=code, joint=joint), {code}, 0
     if kind == "bus_error":
-        return FaultPlan(bus_error_percent=100.0, start_tick=start), {FaultCode.BUS}, 1
+        return single("bus_error", start), {FaultCode.BUS}, 1
     raise ValueError(kind)
 
 
