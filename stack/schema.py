@@ -8,15 +8,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from stack.config import (Any_, Bool, Choice, ConfigError, Mapping, Number, String, Tagged,
-                          Vector)
+from stack.config import (_MISSING, Any_, Bool, Choice, ConfigError, Mapping, Number, String,
+                          Tagged, Vector)
 from stack.deadzone import SCHEMA as DEADZONE_SCHEMA
 from stack.safety import SCHEMA as SAFETY_SCHEMA
 from stack.velocity import SCHEMA as VELOCITY_SCHEMA
 
 
 def _per_joint(default: Any = None, **number: Any) -> Vector:
-    from stack.config import _MISSING
     return Vector(Number(**number), "joints", _MISSING if default is None else default)
 
 
