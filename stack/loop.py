@@ -25,6 +25,7 @@ from stack.model import NominalModel
 from stack.network import NeuralController
 from stack.pacing import DeadlinePacer
 from stack.pid import PID
+from stack.robot import robot_model_from_config
 from stack.safety import SafetySupervisor, check_state, clip_voltage, limit_outputs, project_weights
 from stack.sensitivity import Sensitivity
 from stack.servoio import Fault, FaultCode, ServoIO
@@ -97,7 +98,11 @@ class ControlLoop:
                                         rad_per_count=self.encoder.rad_per_count)
         self.pid = PID(ctl["pid"], ctl["gain_units"])
         self.network = NeuralController(ctl["network"], n)
-        self.model = NominalModel(robot, ctl["model_error"], ctl["model_coupling"] == "coupled")
+        # the robot's model (stack.robot) and the learning law's nominal one (controller.model_error
+        # applied): model-based controllers take ``self.nominal_model`` (a RobotModel) too
+        self.robot_model = robot_model_from_config(robot)
+        self.model = NominalModel(self.robot_model, ctl["model_error"], ctl["model_coupling"] == "coupled")
+        self.nominal_model = self.model.model
         self.sensitivity = Sensitivity(ctl["sensitivity"], self.model, n, self.period_s)
         self.deadzone = DeadZoneCompensator(ctl["deadzone"])
         volt_limit = np.minimum(np.asarray(self.spec.volt_limit, dtype=np.float64),

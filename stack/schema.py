@@ -58,6 +58,13 @@ ROBOT = Mapping({
         "friction_smoothing_rad_s": _per_joint([0.002, 0.002], positive=True,
                                                doc="tanh width of the Coulomb term"),
         "viscous_Nms_per_rad": _per_joint([2.0, 0.5], min=0.0),
+        "gear_ratio": _per_joint([1.0, 1.0], positive=True, doc="joint torque / motor torque; 1: direct drive"),
+        "rotor_inertia_kgm2": _per_joint([0.0, 0.0], min=0.0, doc="J_m at the motor; r² J_m at the joint"),
+    }),
+    # which RobotModel (stack.robot): the AdeptOne closed form (robot.dynamics) unless a URDF is named
+    "model": Mapping({
+        "urdf": String("", doc="URDF file of a serial arm (Pinocchio, servostack[urdf]); "
+                               "relative to the config file that names it"),
     }),
     "deadband": Mapping({
         # non-symmetric amplifier dead band (Tao & Kokotović 1994): output m_r (v - b_r) above b_r,
@@ -123,6 +130,7 @@ MODEL_ERROR = Mapping({
     "a2": Number(0.0, min=-0.9, max=10.0),
     "a3": Number(0.0, min=-0.9, max=10.0),
     "torque_per_volt": _per_joint([0.0, 0.0], min=-0.9, max=10.0),
+    "inertia": Number(0.0, min=-0.9, max=10.0, doc="all of M and h scaled (any robot model)"),
 })
 
 CONTROLLER = Mapping({

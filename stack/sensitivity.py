@@ -17,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from stack.jit import njit
-from stack.model import NominalModel, inverse_inertia
+from stack.model import NominalModel
+from stack.robot.adeptone import inverse_inertia
 
 KINDS = {"literal": 0, "one_step": 1, "window": 2, "window_position": 3}
 
@@ -26,11 +27,19 @@ KINDS = {"literal": 0, "one_step": 1, "window": 2, "window_position": 3}
 def update_b(kind: int, dt: float, window_s: float, theta: np.ndarray, model: np.ndarray,
              k: np.ndarray, coupled: bool, linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray,
              acc: np.ndarray, b: np.ndarray) -> None:
-    """Advance b by one sample at the angles θ_k.  b is (2n × n): [position; velocity].
+    """Advance b by one sample at the angles θ_k for the AdeptOne closed form.  b is (2n × n):
+    [position; velocity].
 
     ``model`` = [a1, a2, a3] and ``k`` the torque constants of the nominal model; ``linv`` receives
     L̄⁻¹(θ_k) (eq. 25)."""
     inverse_inertia(theta[1], model[0], model[1], model[2], k, coupled, linv)
+    accumulate_b(kind, dt, window_s, linv, ring, ring_state, acc, b)
+
+
+@njit
+def accumulate_b(kind: int, dt: float, window_s: float, linv: np.ndarray, ring: np.ndarray,
+                 ring_state: np.ndarray, acc: np.ndarray, b: np.ndarray) -> None:
+    """Advance b by one sample given L̄⁻¹(θ_k) (n × n, eq. 25) of any robot model."""
     n = linv.shape[0]
     if kind == 0:          # literal: running sum from the trial's start
         for i in range(n):
@@ -87,6 +96,10 @@ class Sensitivity:
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         m = self.model
-        update_b(self.kind, dt, self.window_s, theta, m.params, m.k, m.coupled, m.out, self.ring,
-                 self.ring_state, self.acc, self.b)
+        if m.closed_form:           # the AdeptOne fast path: one compiled call
+            update_b(self.kind, dt, self.window_s, theta, m.params, m.k, m.coupled, m.out, self.ring,
+                     self.ring_state, self.acc, self.b)
+        else:
+            accumulate_b(self.kind, dt, self.window_s, m.inverse_inertia(theta), self.ring,
+                         self.ring_state, self.acc, self.b)
         return self.b

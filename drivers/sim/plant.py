@@ -1,6 +1,6 @@
-"""The simulated AdeptOne XL joints 1-2: the full voltage-based model, eqs. (1)-(3).
+"""The simulated arm: the full voltage-based model, eqs. (1)-(3), for any :class:`RobotModel`.
 
-State per joint: angle θ, velocity θ̇ and motor torque τ.  Per control period the D/A voltage u is
+State per joint: angle θ, velocity θ̇ and motor torque τ (``x = [θ, θ̇, τ]``, 3n values).  Per control period the D/A voltage u is
 held (zero-order hold) and the model is integrated with ``substeps`` RK4 steps:
 
     amplifier dead band:  v = m_r (u − b_r) above b_r, 0 inside, m_l (u − b_l) below b_l
@@ -14,7 +14,12 @@ held (zero-order hold) and the model is integrated with ``substeps`` RK4 steps:
 The Coulomb/dead-zone term D of eq. (3) is applied as the torque K·D it causes at steady state,
 so it acts without the electrical lag.  With T_e → 0 the model reduces to the simplified
 eq. (22), L̄ θ̈ + h̄ = u with L̄ = M/K, which is what the learning law uses.
-The model is written for two joints (the SCARA's joints 1 and 2).
+
+The formulas above are the AdeptOne closed form (``stack.robot.adeptone``), compiled here as the fast
+path (``step_plant``).  Any other :class:`stack.robot.RobotModel` is stepped by the same RK4 scheme
+over its own ``forward_dynamics`` and ``friction`` (``ModelStepper``), with gear ratio r:
+T_e τ̇ + τ = K r (v − f_v θ̇) and M(θ) θ̈ + h(θ, θ̇) + b_v θ̇ + K r D(θ̇) = τ.  A model may offer a
+compiled stepper of its own (``model.compiled_stepper(...)``, used when present).
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ import math
 import numpy as np
 
 from stack.jit import njit
+from stack.robot import RobotModel, robot_model_from_config
 
 # parameter vector layout (per joint j: index base + j)
 P_A1, P_A2, P_A3 = 0, 1, 2
@@ -30,17 +36,19 @@ P_K, P_FV, P_TE, P_DC, P_DS, P_VS, P_EPS, P_BV, P_BR, P_BL, P_MR, P_ML = (3 + 2 
 N_PARAMS = 3 + 2 * 12
 
 
-def pack_params(robot: dict) -> np.ndarray:
-    """Flatten a validated ``robot`` config section into the kernel's parameter vector."""
+def pack_params(robot: dict, model: RobotModel | None = None) -> np.ndarray:
+    """Flatten the AdeptOne closed form (``model``, or the one ``robot`` describes) and the validated
+    ``robot.deadband`` into the kernel's parameter vector."""
     if robot["joints"] != 2:
-        raise ValueError("the simulated AdeptOne plant models exactly 2 joints (robot.joints: 2)")
-    d, a, db = robot["dynamics"], robot["actuator"], robot["deadband"]
+        raise ValueError("the compiled AdeptOne plant models exactly 2 joints (robot.joints: 2)")
+    model = robot_model_from_config(robot) if model is None else model
+    a, db = model.actuators, robot["deadband"]
     p = np.zeros(N_PARAMS)
-    p[P_A1], p[P_A2], p[P_A3] = d["a1_kgm2"], d["a2_kgm2"], d["a3_kgm2"]
-    for base, values in ((P_K, a["torque_per_volt_Nm_per_V"]), (P_FV, a["back_emf_V_s_per_rad"]),
-                         (P_TE, a["electrical_time_constant_s"]), (P_DC, a["coulomb_V"]),
-                         (P_DS, a["stribeck_V"]), (P_VS, a["stribeck_velocity_rad_s"]),
-                         (P_EPS, a["friction_smoothing_rad_s"]), (P_BV, a["viscous_Nms_per_rad"]),
+    p[P_A1], p[P_A2], p[P_A3] = model.params
+    for base, values in ((P_K, a.joint_torque_per_volt), (P_FV, a.back_emf_V_s_per_rad),
+                         (P_TE, a.electrical_time_constant_s), (P_DC, a.coulomb_V),
+                         (P_DS, a.stribeck_V), (P_VS, a.stribeck_velocity_rad_s),
+                         (P_EPS, a.friction_smoothing_rad_s), (P_BV, a.viscous_Nms_per_rad),
                          (P_BR, db["right_V"]), (P_BL, db["left_V"]), (P_MR, db["slope_right"]),
                          (P_ML, db["slope_left"])):
         p[base:base + 2] = values
@@ -128,13 +136,78 @@ def encoder_counts(x: np.ndarray, counts_per_rad: np.ndarray, bits: int, noise: 
         out[j] = c
 
 
-class AdeptPlant:
-    """The simulated two-joint arm: state, parameters, encoder and one-period stepping."""
+class ModelStepper:
+    """RK4 over the voltage model of eqs. (1)-(3) for any :class:`RobotModel` (``step`` has the
+    signature of the compiled ``step_plant``'s data: held voltage ``u``, state ``x`` in place)."""
+
+    def __init__(self, model: RobotModel, deadband: dict) -> None:
+        self.model = model
+        n = self.n = model.joints
+        a = model.actuators
+        self.kr = a.joint_torque_per_volt
+        self.fv = a.back_emf_V_s_per_rad
+        self.te = a.electrical_time_constant_s
+        self.lag = self.te > 0.0
+        self.inv_te = np.where(self.lag, 1.0 / np.where(self.lag, self.te, 1.0), 0.0)
+        self.br = np.asarray(deadband["right_V"], dtype=np.float64)
+        self.bl = np.asarray(deadband["left_V"], dtype=np.float64)
+        self.mr = np.asarray(deadband["slope_right"], dtype=np.float64)
+        self.ml = np.asarray(deadband["slope_left"], dtype=np.float64)
+        self.v = np.zeros(n)
+        self._k = np.zeros((4, 3 * n))
+        self._xt = np.zeros(3 * n)
+        self._fric = np.zeros(n)
+        self._target = np.zeros(n)
+        self._tau = np.zeros(n)
+
+    def _derivatives(self, x: np.ndarray, dx: np.ndarray) -> None:
+        n = self.n
+        q, w, tau = x[:n], x[n:2 * n], x[2 * n:]
+        target = self._target
+        np.multiply(self.kr, self.v - self.fv * w, out=target)
+        # T_e = 0: the electrical equation is algebraic and the torque follows the voltage at once
+        np.copyto(self._tau, np.where(self.lag, tau, target))
+        self._tau -= self.model.friction(w, self._fric)
+        dx[:n] = w
+        self.model.forward_dynamics(q, w, self._tau, dx[n:2 * n])
+        np.multiply(target - tau, self.inv_te, out=dx[2 * n:])
+
+    def step(self, u: np.ndarray, x: np.ndarray, period: float, substeps: int) -> None:
+        for j in range(self.n):
+            self.v[j] = dead_band(u[j], self.br[j], self.bl[j], self.mr[j], self.ml[j])
+        h = period / substeps
+        k1, k2, k3, k4 = self._k
+        xt = self._xt
+        for _ in range(substeps):
+            self._derivatives(x, k1)
+            np.multiply(k1, 0.5 * h, out=xt)
+            xt += x
+            self._derivatives(xt, k2)
+            np.multiply(k2, 0.5 * h, out=xt)
+            xt += x
+            self._derivatives(xt, k3)
+            np.multiply(k3, h, out=xt)
+            xt += x
+            self._derivatives(xt, k4)
+            x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        n = self.n
+        x[2 * n:] = np.where(self.lag, x[2 * n:], self.kr * (self.v - self.fv * x[n:2 * n]))
+
+
+class SimPlant:
+    """The simulated n-joint arm: state, parameters, encoder and one-period stepping.
+
+    ``model`` defaults to the one ``robot`` describes (``stack.robot.robot_model_from_config``);
+    the AdeptOne closed form runs the compiled ``step_plant`` kernel."""
 
     def __init__(self, robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
-                 initial_deg: list[float] | None = None) -> None:
-        self.params = pack_params(robot)
-        if self.params[P_TE:P_TE + 2].max() > 0 and robot["period_s"] / substeps > 0.5 * self.params[P_TE:P_TE + 2][self.params[P_TE:P_TE + 2] > 0].min():
+                 initial_deg: list[float] | None = None, model: RobotModel | None = None) -> None:
+        self.model = robot_model_from_config(robot) if model is None else model
+        n = self.n = int(robot["joints"])
+        if self.model.joints != n:
+            raise ValueError(f"the robot model has {self.model.joints} joints, robot.joints is {n}")
+        te = self.model.actuators.electrical_time_constant_s
+        if te.max() > 0 and robot["period_s"] / substeps > 0.5 * te[te > 0].min():
             raise ValueError("simulation substeps too few for the electrical time constant "
                              f"(period/substeps must be at most T_e/2; raise substeps above {substeps})")
         self.period_s = float(robot["period_s"])
@@ -143,23 +216,31 @@ class AdeptPlant:
         self.counts_per_rad = np.asarray(robot["encoder"]["counts_per_rev"], dtype=np.float64) / (2 * math.pi)
         self.noise_counts = float(noise_counts)
         self._rng = np.random.default_rng(seed)
-        self._noise = np.zeros(2)
-        self._work = np.zeros((6, 6))
-        self.x = np.zeros(6)
-        self.initial = np.radians(initial_deg) if initial_deg is not None else np.zeros(2)
+        self._noise = np.zeros(n)
+        self.x = np.zeros(3 * n)
+        self.initial = np.radians(initial_deg) if initial_deg is not None else np.zeros(n)
         self.ticks = 0
+        if self.model.closed_form:
+            self.params = pack_params(robot, self.model)
+            self._work = np.zeros((6, 6))
+            self._stepper = None
+        else:
+            compiled = getattr(self.model, "compiled_stepper", None)
+            self._stepper = compiled(robot["deadband"]) if compiled is not None else \
+                ModelStepper(self.model, robot["deadband"])
         self.reset()
         # compile / load the kernels now, not in the first (possibly paced) tick
-        step_plant(self.params, np.zeros(2), self.x.copy(), self.period_s, self.substeps, self._work.copy())
-        encoder_counts(self.x, self.counts_per_rad, self.counter_bits, self._noise, np.zeros(2, dtype=np.int64))
+        if self._stepper is None:
+            step_plant(self.params, np.zeros(2), self.x.copy(), self.period_s, self.substeps, self._work.copy())
+        encoder_counts(self.x, self.counts_per_rad, self.counter_bits, self._noise, np.zeros(n, dtype=np.int64))
 
     @property
     def theta(self) -> np.ndarray:
-        return self.x[0:2]
+        return self.x[0:self.n]
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.x[2:4]
+        return self.x[self.n:2 * self.n]
 
     @property
     def time_s(self) -> float:
@@ -167,16 +248,23 @@ class AdeptPlant:
 
     def reset(self, theta: np.ndarray | None = None) -> None:
         self.x[:] = 0.0
-        self.x[0:2] = self.initial if theta is None else theta
+        self.x[0:self.n] = self.initial if theta is None else theta
         self.ticks = 0
 
     def step(self, volts: np.ndarray) -> None:
         """Hold ``volts`` (already through the D/A) for one period."""
-        step_plant(self.params, volts, self.x, self.period_s, self.substeps, self._work)
+        if self._stepper is None:
+            step_plant(self.params, volts, self.x, self.period_s, self.substeps, self._work)
+        else:
+            self._stepper.step(volts, self.x, self.period_s, self.substeps)
         self.ticks += 1
 
     def read_counts(self, out: np.ndarray) -> np.ndarray:
         if self.noise_counts > 0.0:
-            self._noise[:] = self._rng.normal(0.0, self.noise_counts, 2)
+            self._noise[:] = self._rng.normal(0.0, self.noise_counts, self.n)
         encoder_counts(self.x, self.counts_per_rad, self.counter_bits, self._noise, out)
         return out
+
+
+#: the name the drivers know the plant by (it was the AdeptOne's only)
+AdeptPlant = SimPlant
