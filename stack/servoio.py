@@ -14,13 +14,15 @@ from __future__ import annotations
 import abc
 import dataclasses
 import enum
+import math
 from typing import Sequence
 
 import numpy as np
 
 from stack.errors import DriveError
+from stack.jit import njit
 
-__all__ = ["ServoIO", "ServoSpec", "Feedback", "Fault", "FaultCode", "DriveError"]
+__all__ = ["ServoIO", "ServoSpec", "Feedback", "Fault", "FaultCode", "FaultLatched", "DriveError"]
 
 
 class FaultCode(enum.IntEnum):
@@ -97,48 +99,249 @@ class ServoSpec:
 
 @dataclasses.dataclass
 class Feedback:
-    """One reading: the time stamp, the raw encoder counts and a fault if the driver has one."""
+    """One reading: the time stamp, the raw encoder counts, a fault if the driver has one, and
+    which joints' counts are new this tick (``fresh``, a bool per joint; ``None``: all of them)."""
 
     time_s: float
     counts: np.ndarray
     fault: Fault | None = None
+    fresh: np.ndarray | None = None
+
+
+class FaultLatched(DriveError):
+    """``enable()`` was refused because a fault is latched: call ``reset_fault()`` first."""
+
+    def __init__(self, fault: Fault) -> None:
+        self.fault = fault
+        super().__init__(f"a fault is latched ({fault}): call reset_fault() before enable()")
+
+
+@njit
+def _sanitize(volts: np.ndarray, limit: np.ndarray, out: np.ndarray) -> bool:
+    """Clip ``volts`` to ±``limit`` into ``out``; False (and ``out`` = 0 V) if any is not finite."""
+    n = volts.shape[0]
+    for j in range(n):
+        v = volts[j]
+        if not math.isfinite(v):
+            for i in range(n):
+                out[i] = 0.0
+            return False
+        lim = limit[j]
+        out[j] = lim if v > lim else (-lim if v < -lim else v)
+    return True
+
+
+@njit
+def _track_freshness(fresh: np.ndarray, stale: np.ndarray, limit: int) -> int:
+    """Count consecutive stale reads per joint; the first joint at ``limit`` (or -1)."""
+    worst = -1
+    for j in range(fresh.shape[0]):
+        if fresh[j]:
+            stale[j] = 0
+        else:
+            stale[j] += 1
+            if stale[j] >= limit and worst < 0:
+                worst = j
+    return worst
 
 
 class ServoIO(abc.ABC):
     """Abstract servo interface: D/A voltage out, encoder count in, one channel per joint.
 
-    Implementations must guarantee:
+    The public methods hold the behaviour every driver shares, once (python-can's ``BusABC.recv``
+    over ``_recv_internal`` is the model); a driver sets ``self.spec`` and fills the protected hooks:
 
-    * ``open()`` connects, raising :class:`DriveError` with a clear message if the drive does not answer;
-    * ``enable()`` turns the servo on with the output at 0 V;
-    * ``read()`` returns the newest :class:`Feedback`; a fault is reported in ``Feedback.fault``,
-      not raised;
-    * ``write(volts)`` commands this tick's voltages, held (zero-order hold) until the next write;
-    * ``disable()`` puts out 0 V and turns the servo off; safe in any state, more than once;
-    * ``close()`` releases the resources; idempotent.
+    =================  ==========================================================  =================
+    public method      what the base class does                                    hook
+    =================  ==========================================================  =================
+    ``open()``         idempotent                                                  ``_open()``
+    ``enable()``       opens if needed; refused (:class:`FaultLatched`) while a    ``_enable()``
+                       fault is latched; the command starts at 0 V
+    ``read()``         fills ``fresh`` (all True if the driver left it ``None``);  ``_read()``
+                       a time stamp that does not advance across a write makes
+                       every joint stale; one that goes back is a PROTOCOL fault;
+                       a joint stale for ``stale_ticks_fault`` consecutive ticks
+                       is a DRIVE_TIMEOUT fault; any fault is latched and reported
+                       on every read until :meth:`reset_fault`; a latched fault
+                       disables the servo (``_disable()``) at once
+    ``write(volts)``   0 V unless enabled and not faulted; NaN/inf → 0 V and a     ``_write(volts)``
+                       NON_FINITE fault; clipped to ``spec.volt_limit``; the hook
+                       is called on every write (a simulator advances time)
+    ``disable()``      safe in any state, more than once                           ``_disable()``
+    ``reset_fault()``  the only way out of a latched fault (drive-side clear,      ``_reset_fault()``
+                       then the latch); the servo stays disabled
+    ``close()``        idempotent; disables first if enabled                       ``_close()``
+    =================  ==========================================================  =================
 
-    Used as a context manager, ``__exit__`` always disables and closes, whatever raised.
+    A driver reports a fault found outside ``_read`` (a failed send) with :meth:`_latch`.  Used as a
+    context manager, ``__exit__`` always disables and closes, whatever raised.  The returned
+    :class:`Feedback` may be the driver's own object, valid until the next ``read()``.
     """
 
     spec: ServoSpec
+    #: consecutive ticks a joint's counts may be stale before it is a DRIVE_TIMEOUT fault
+    stale_ticks_fault: int = 3
+
+    # state of the shared behaviour; class defaults so that a driver need not call super().__init__()
+    _io_opened: bool = False
+    _io_enabled: bool = False
+    _io_latched: Fault | None = None
+    _io_buffers: "_Buffers | None" = None
+
+    # ------------------------------------------------------------------ hooks (drivers fill these)
 
     @abc.abstractmethod
-    def open(self) -> None: ...
+    def _open(self) -> None:
+        """Connect; raise :class:`DriveError` with a clear message if the drive does not answer."""
 
     @abc.abstractmethod
-    def enable(self) -> None: ...
+    def _enable(self) -> None:
+        """Servo on, output at 0 V."""
 
     @abc.abstractmethod
-    def read(self) -> Feedback: ...
+    def _read(self) -> Feedback:
+        """The newest reading (a fault in ``Feedback.fault``, never raised); set ``fresh`` per joint
+        if the driver knows which counts are new."""
 
     @abc.abstractmethod
-    def write(self, volts: np.ndarray) -> None: ...
+    def _write(self, volts: np.ndarray) -> None:
+        """Command ``volts`` (finite, within ``spec.volt_limit``; 0 V when disabled or faulted)."""
 
     @abc.abstractmethod
-    def disable(self) -> None: ...
+    def _disable(self) -> None:
+        """0 V, servo off; never raises."""
 
-    @abc.abstractmethod
-    def close(self) -> None: ...
+    def _reset_fault(self) -> None:
+        """Clear the drive's own latched fault (a drive-side fault-reset request).  Optional."""
+
+    def _close(self) -> None:
+        """Release resources.  Optional."""
+
+    # ------------------------------------------------------------------ public methods
+
+    @property
+    def latched_fault(self) -> Fault | None:
+        """The fault latched until :meth:`reset_fault`, or None."""
+        return self._io_latched
+
+    @property
+    def enabled(self) -> bool:
+        """True between a successful ``enable()`` and the next ``disable()``."""
+        return self._io_enabled
+
+    @property
+    def opened(self) -> bool:
+        return self._io_opened
+
+    def _buffers(self) -> "_Buffers":
+        buf = self._io_buffers
+        if buf is None:
+            buf = self._io_buffers = _Buffers(self.spec)
+        return buf
+
+    def _latch(self, fault: Fault) -> None:
+        """Latch ``fault`` (the first one stays): from now on 0 V out, reported on every read."""
+        if self._io_latched is None:
+            self._io_latched = fault
+
+    def open(self) -> None:
+        if self._io_opened:
+            return
+        buf = self._buffers()
+        buf.last_time = -math.inf          # a new session: the drive's clock may start again
+        buf.wrote = False
+        self._open()
+        self._io_opened = True
+
+    def enable(self) -> None:
+        if not self._io_opened:
+            self.open()
+        if self._io_latched is not None:
+            raise FaultLatched(self._io_latched)
+        buf = self._buffers()
+        buf.command[:] = 0.0
+        buf.stale[:] = 0
+        buf.wrote = False
+        self._enable()
+        self._io_enabled = True
+
+    def read(self) -> Feedback:
+        buf = self._buffers()
+        fb = self._read()
+        fresh = fb.fresh
+        if fresh is None or fresh is buf.all_fresh or fresh is buf.none_fresh:
+            fresh = buf.all_fresh          # the driver did not say: all fresh (ours from last read)
+        if buf.wrote:                      # a new tick: judge time order and freshness
+            buf.wrote = False
+            t = fb.time_s
+            if t < buf.last_time:
+                self._latch(Fault(FaultCode.PROTOCOL, None,
+                                  f"feedback time went back from {buf.last_time:.6f} s to {t:.6f} s"))
+            else:
+                if t == buf.last_time:     # nothing new from the drive: every joint is stale
+                    fresh = buf.none_fresh
+                if fresh is not buf.all_fresh or buf.any_stale:
+                    worst = _track_freshness(fresh, buf.stale, self.stale_ticks_fault)
+                    buf.any_stale = bool(buf.stale.any())
+                    if worst >= 0:
+                        self._latch(Fault(FaultCode.DRIVE_TIMEOUT, worst,
+                                          f"no fresh feedback for {int(buf.stale[worst])} ticks"))
+                buf.last_time = t
+        elif fb.time_s > buf.last_time:
+            buf.last_time = fb.time_s
+        fb.fresh = fresh
+        if fb.fault is not None:
+            self._latch(fb.fault)
+        if self._io_latched is not None:
+            fb.fault = self._io_latched
+            if self._io_enabled:
+                self._fault_stop()
+        return fb
+
+    def _fault_stop(self) -> None:
+        """A fault is latched: servo off now (the core's own safe stop follows); only
+        ``reset_fault()`` and then ``enable()`` bring it back."""
+        self._io_enabled = False
+        self._buffers().command[:] = 0.0
+        self._disable()
+
+    def write(self, volts: np.ndarray) -> None:
+        buf = self._buffers()
+        out = buf.command
+        if self._io_enabled and self._io_latched is None:
+            if not _sanitize(volts, buf.limit, out):
+                self._latch(Fault(FaultCode.NON_FINITE, None, "non-finite command written"))
+                self._fault_stop()
+        else:
+            out[:] = 0.0
+        buf.wrote = True
+        self._write(out)
+
+    def disable(self) -> None:
+        self._io_enabled = False
+        buf = self._buffers()
+        buf.command[:] = 0.0
+        if self._io_opened:
+            self._disable()
+
+    def reset_fault(self) -> None:
+        """Clear a latched fault (and the drive's own): the only way out of one.  Stays disabled."""
+        if self._io_opened:
+            self._reset_fault()
+        self._io_latched = None
+        buf = self._buffers()
+        buf.stale[:] = 0
+        buf.any_stale = False
+
+    def close(self) -> None:
+        if not self._io_opened:
+            return
+        try:
+            if self._io_enabled:
+                self.disable()
+        finally:
+            self._io_opened = False
+            self._close()
 
     def stats(self) -> dict:
         """Driver-specific figures for ``summary.json`` (bus load, lost frames...).  Optional."""
@@ -153,3 +356,18 @@ class ServoIO(abc.ABC):
             self.disable()
         finally:
             self.close()
+
+
+class _Buffers:
+    """The base class's per-servo arrays, allocated once (no per-tick allocation)."""
+
+    def __init__(self, spec: ServoSpec) -> None:
+        n = spec.joints
+        self.limit = np.asarray(spec.volt_limit, dtype=np.float64).copy()
+        self.command = np.zeros(n)
+        self.all_fresh = np.ones(n, dtype=np.bool_)
+        self.none_fresh = np.zeros(n, dtype=np.bool_)
+        self.stale = np.zeros(n, dtype=np.int64)
+        self.any_stale = False
+        self.last_time = -math.inf
+        self.wrote = False

@@ -152,7 +152,9 @@ def test_send_failure_is_retried_then_reported_as_bus_fault(channel: str) -> Non
         io.write(np.zeros(2))
         fb = io.read()
         assert fb.fault is not None and fb.fault.code is FaultCode.BUS
-        assert io.stats()["send_retries"] == 2 + 3 * 3      # two commands and the SYNC, 3 retries each
+        # two commands and the SYNC, 3 retries each; then the latched fault disables the servo at once
+        # (0 V command and DISABLE to both nodes, 3 retries each, on the dead bus)
+        assert io.stats()["send_retries"] == 2 + 3 * 3 + 4 * 3 and not io.enabled
         io.disable()                                     # safe even on a dead bus
         io.bus.send = real_send
 

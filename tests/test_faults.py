@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stack.runner import run_experiment
-from stack.servoio import FaultCode
+from stack.servoio import FaultCode, FaultLatched
 from stack.testing.faults import KINDS, FaultPlan
 
 FAST = ["output.figures=false", "trials.lead_in_periods=0"]
@@ -74,8 +74,12 @@ def test_drop_reports_drive_timeout_after_the_deadline(fault_injector):
     io, faults = _drive(fault_injector, FaultPlan(drop_percent=100.0, start_tick=10, missed_ticks_fault=3))
     first = next(i for i, f in enumerate(faults) if f is not None)
     assert first == 10 + 3 - 1 and faults[first].code == FaultCode.DRIVE_TIMEOUT
-    assert faults[-1].code == FaultCode.DRIVE_TIMEOUT     # latched until enable()
-    io.enable()                                          # clears the latch; the deadline restarts
+    assert faults[-1].code == FaultCode.DRIVE_TIMEOUT     # latched until reset_fault()
+    with pytest.raises(FaultLatched):
+        io.enable()                                      # enable() never clears a latched fault
+    assert io.read().fault.code == FaultCode.DRIVE_TIMEOUT
+    io.reset_fault()                                     # the explicit reset clears the latch
+    io.enable()                                          # the deadline restarts
     assert io.read().fault is None
 
 
@@ -132,12 +136,14 @@ def test_bus_error_report_mode_holds_the_last_command_and_reports_bus(fault_inje
     io = fault_injector(plan=FaultPlan(bus_error_percent=100.0, start_tick=3))
     io.open()
     io.enable()
-    faults = []
+    faults, applied = [], []
     for k in range(6):
         faults.append(io.read().fault)
         io.write(np.full(2, 1.0 + k))
+        applied.append(float(io.io.applied_volts[0]))
     assert faults[3] is None and faults[4].code == FaultCode.BUS
-    assert np.allclose(io.io.applied_volts, 3.0, atol=0.01)    # held at the last delivered command
+    assert abs(applied[3] - 3.0) < 0.01                 # the lost command: the drive held the last one
+    assert applied[4:] == [0.0, 0.0]                    # the latched BUS fault disabled the servo
 
 
 def test_plan_rejects_bad_values():

@@ -151,7 +151,7 @@ def test_stuck_feedback_is_a_drive_timeout_within_3_ticks(paper_cfg):
     cfg = paper_cfg(*FAST)   # a driver without a deadline: the same feedback again, no timeout reported
     loop, io = started_loop(cfg, FaultPlan(drop_percent=100.0, start_tick=100, driver_checks=False))
     seg = loop.run_segment(*sine(2000), nn_output=False, learning=False)
-    assert seg.fault.code == FaultCode.DRIVE_TIMEOUT and "stuck" in seg.fault.detail
+    assert seg.fault.code == FaultCode.DRIVE_TIMEOUT and "no fresh feedback" in seg.fault.detail
     assert 100 <= seg.ticks <= 103
     assert np.all(io.io.applied_volts == 0.0) and io.limit_violations == []
 
@@ -240,6 +240,7 @@ def test_re_enable_after_a_fault_resyncs_so_nothing_jumps(paper_cfg):
     for _ in range(200):                                    # the arm coasts at 0 V while disabled
         io.read()
         io.write(np.zeros(2))
+    io.reset_fault()                                        # the explicit reset: enable() alone is refused
     theta0 = loop.enable()
     hold = np.repeat(theta0[None, :], 200, axis=0)
     seg2 = loop.run_segment(hold, np.zeros_like(hold), nn_output=False, learning=False)

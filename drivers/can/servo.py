@@ -55,8 +55,6 @@ class CanServoIO(ServoIO):
         self._drive_thread: DriveThread | None = None
         self._service: Callable[[], int] | None = None
         self._log: CanLog | None = None
-        self.opened = False
-        self.enabled = False
         # options read on every tick or frame, looked up once
         self._feedback_timeout_s = options["feedback_timeout_s"]
         self._missed_ticks_fault = options["missed_ticks_fault"]
@@ -83,9 +81,7 @@ class CanServoIO(ServoIO):
 
     # ------------------------------------------------------------------ life cycle
 
-    def open(self) -> None:
-        if self.opened:
-            return
+    def _open(self) -> None:
         opts = self.options
         self._reset_session()
         self.bus = open_bus(opts["interface"], opts["channel"], opts["bitrate"])
@@ -101,7 +97,6 @@ class CanServoIO(ServoIO):
                     f"no heartbeat from drive node{'s' if len(silent) > 1 else ''} "
                     f"{', '.join(map(str, silent))} on {opts['interface']} {opts['channel']} within "
                     f"{opts['presence_timeout_s']:g} s (is the drive running? try 'servostack drive CONFIG')")
-            self.opened = True
             self._send_sync()                              # tick 0: the drives sample, nothing steps
         except BaseException:
             self._release()
@@ -135,9 +130,7 @@ class CanServoIO(ServoIO):
             self.drive.start()
             self._service = self.drive.service
 
-    def enable(self) -> None:
-        if not self.opened:
-            self.open()
+    def _enable(self) -> None:
         opts = self.options
         requested = opts["watchdog_s"]
         self._watchdog_ms = [None] * len(self.node_ids)
@@ -173,11 +166,9 @@ class CanServoIO(ServoIO):
                                  f"{self._drive_state[joint].name.lower()}{why}")
         self.fault = None
         self._missed = [0] * len(self.node_ids)
-        self.enabled = True
 
-    def disable(self) -> None:
+    def _disable(self) -> None:
         """0 V and DISABLE to every node; safe in any state, never raises."""
-        self.enabled = False
         self._volts[:] = 0.0
         if self.bus is None:
             return
@@ -188,11 +179,9 @@ class CanServoIO(ServoIO):
         if self._service is not None:
             self._service()
 
-    def close(self) -> None:
+    def _close(self) -> None:
         if self.bus is None:
             return
-        if self.enabled:
-            self.disable()
         self._release()
 
     def _release(self) -> None:
@@ -209,12 +198,10 @@ class CanServoIO(ServoIO):
         if self._log is not None:
             self._log.close()
             self._log = None
-        self.opened = False
-        self.enabled = False
 
     # ------------------------------------------------------------------ cyclic phase
 
-    def read(self) -> Feedback:
+    def _read(self) -> Feedback:
         fb = self._feedback
         fb.time_s = self._tick * self.spec.period_s
         if self.bus is None:
@@ -262,18 +249,11 @@ class CanServoIO(ServoIO):
             self._handle(msg)
             msg = recv(0.0)
 
-    def write(self, volts: np.ndarray) -> None:
+    def _write(self, volts: np.ndarray) -> None:
+        # volts are finite and clipped by ServoIO.write (0 V when disabled or faulted)
         if self.bus is None:
             return
-        if self.enabled:
-            if not self.dac.quantize(volts, self._dac_counts, self._volts):
-                if self.fault is None:
-                    self.fault = Fault(FaultCode.NON_FINITE, None, "non-finite command written")
-                self._dac_counts[:] = 0
-                self._volts[:] = 0.0
-        else:
-            self._dac_counts[:] = 0
-            self._volts[:] = 0.0
+        self.dac.quantize(volts, self._dac_counts, self._volts)
         pack, counts = codec.COMMAND.pack_into, self._dac_counts
         for joint, msg in enumerate(self._command):
             pack(msg.data, 0, int(counts[joint]))

@@ -1,6 +1,6 @@
 """``SimServoIO``: the simulated AdeptOne behind the ServoIO contract, in process.
 
-``write()`` quantizes the command through the D/A, holds it for one period and advances the plant
+``write()`` (after the base class's gating, NaN check and clip) quantizes the command through the D/A, holds it for one period and advances the plant
 (simulated time moves only on writes, so a run is deterministic and as fast as the CPU allows).
 ``read()`` returns the wrapping encoder counters.  The returned :class:`Feedback` and its
 ``counts`` array belong to the driver and are valid until the next ``read()`` (no per-tick
@@ -14,7 +14,7 @@ from drivers.dac import DacQuantizer
 from drivers.sim.plant import AdeptPlant
 from stack.config import Mapping, Number, Vector, validate_options
 from stack.errors import ConfigError
-from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
+from stack.servoio import Feedback, ServoIO, ServoSpec
 
 OPTIONS = Mapping({
     "substeps": Number(4, integer=True, min=1, max=1000, doc="RK4 steps per control period"),
@@ -40,33 +40,22 @@ class SimServoIO(ServoIO):
         self._dac_counts = np.zeros(n, dtype=np.int64)
         self._volts = np.zeros(n)
         self._feedback = Feedback(time_s=0.0, counts=np.zeros(n, dtype=np.int64), fault=None)
-        self.enabled = False
-        self.opened = False
-        self.fault: Fault | None = None
 
-    def open(self) -> None:
-        self.opened = True
+    def _open(self) -> None:
+        pass
 
-    def enable(self) -> None:
-        if not self.opened:
-            self.open()
-        self.fault = None
-        self.enabled = True
+    def _enable(self) -> None:
+        pass
 
-    def read(self) -> Feedback:
+    def _read(self) -> Feedback:
         fb = self._feedback
         fb.time_s = self.plant.time_s
         self.plant.read_counts(fb.counts)
-        fb.fault = self.fault
         return fb
 
-    def write(self, volts: np.ndarray) -> None:
-        if self.enabled:
-            if not self.dac.quantize(volts, self._dac_counts, self._volts):
-                self.fault = Fault(FaultCode.NON_FINITE, None, "non-finite command written")
-                self._volts[:] = 0.0
-        else:
-            self._volts[:] = 0.0
+    def _write(self, volts: np.ndarray) -> None:
+        # volts are finite and clipped by ServoIO.write (0 V when disabled or faulted)
+        self.dac.quantize(volts, self._dac_counts, self._volts)
         self.plant.step(self._volts)
 
     @property
@@ -74,13 +63,8 @@ class SimServoIO(ServoIO):
         """The voltage the D/A put out on the last write (quantized, saturated)."""
         return self._volts
 
-    def disable(self) -> None:
-        self.enabled = False
+    def _disable(self) -> None:
         self._volts[:] = 0.0
-
-    def close(self) -> None:
-        self.enabled = False
-        self.opened = False
 
 
 def create(robot: dict, **options: object) -> SimServoIO:

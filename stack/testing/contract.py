@@ -20,10 +20,10 @@ def check_servo_contract(io: ServoIO, ticks: int = 20) -> None:
         for _ in range(ticks):
             fb = io.read()
             assert isinstance(fb, Feedback), "read() must return a Feedback"
+            assert fb.time_s >= last, "time_s must not go backwards"
             assert fb.fault is None, f"unexpected fault at 0 V: {fb.fault}"
             counts = np.asarray(fb.counts)
             assert counts.shape == (n,) and counts.dtype == np.int64, "counts: int64 array, one per joint"
-            assert fb.time_s >= last, "time_s must not go backwards"
             last = fb.time_s
             io.write(np.zeros(n))
         io.disable()

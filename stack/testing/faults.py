@@ -12,7 +12,7 @@ kind           what the core receives
 ``delay``      the feedback of ``delay_ticks`` ticks ago (stale counts and time stamp)
 ``corrupt``    garbage counts (uniform over the counter's range) on ``corrupt_percent`` of the ticks
 ``duplicate``  the previous reading delivered again instead of the fresh one (``duplicate_percent``)
-``drive_fault`` ``Feedback.fault`` set from ``start_tick`` on (latched until ``enable()``), with the code a
+``drive_fault`` ``Feedback.fault`` set from ``start_tick`` on (latched until ``reset_fault()``), with the code a
                driver maps the drive's own fault into (``drive_fault_code``, e.g. OVER_VOLTAGE)
 ``glitch``     an encoder count jump of ``glitch_counts`` on joint ``joint`` at ``start_tick`` (persistent:
                the counter lost or gained counts)
@@ -129,7 +129,7 @@ class FaultInjectingServoIO(ServoIO):
         self._pending_bus: Fault | None = None
         self.reads = 0
         self.writes = 0
-        self.enabled = False
+        self._live = False                        # between _enable() and _disable()
         self.injected: list[Injection] = []
         self.limit_violations: list[int] = []     # ticks whose written |u| exceeded the limit or was NaN
         self.max_abs_volts = 0.0
@@ -165,18 +165,21 @@ class FaultInjectingServoIO(ServoIO):
 
     # ------------------------------------------------------------------ ServoIO
 
-    def open(self) -> None:
+    def _open(self) -> None:
         self.io.open()
 
-    def enable(self) -> None:
+    def _enable(self) -> None:
         self.io.enable()
-        self._latched = None            # an enable clears the drive's latched faults
-        self._pending_bus = None
+        self._live = True
         self._missed = 0
         self._held[:] = 0.0
-        self.enabled = True
 
-    def read(self) -> Feedback:
+    def _reset_fault(self) -> None:
+        self.io.reset_fault()
+        self._latched = None            # the explicit reset clears the injected drive faults
+        self._pending_bus = None
+
+    def _read(self) -> Feedback:
         tick = self.reads
         self.reads += 1
         p = self.plan
@@ -246,6 +249,11 @@ class FaultInjectingServoIO(ServoIO):
             np.bitwise_and(counts + self._offset, self._modulus - 1, out=counts)
 
     def write(self, volts: np.ndarray) -> None:
+        """Record what the core commands (before the base class's clip), then write it."""
+        self._record_command(volts)
+        super().write(volts)
+
+    def _record_command(self, volts: np.ndarray) -> None:
         tick = self.reads - 1
         self.writes += 1
         v = np.asarray(volts, dtype=np.float64)
@@ -256,6 +264,9 @@ class FaultInjectingServoIO(ServoIO):
             self.max_abs_volts = peak
         if self.safe_tick is not None and peak > 0.0:
             self.nonzero_writes_after_safe += 1
+
+    def _write(self, v: np.ndarray) -> None:
+        tick = self.reads - 1
         p = self.plan
         if self.enabled and self._active(tick) and self._chance(p.bus_error_percent):
             self._inject(tick, "bus_error", p.bus_error_mode)
@@ -268,13 +279,15 @@ class FaultInjectingServoIO(ServoIO):
         self._held[:] = v
         self.io.write(v)
 
-    def disable(self) -> None:
-        if self.enabled and self.injected and self.safe_tick is None:
+    def _disable(self) -> None:
+        # the first safe stop after an injection (ServoIO.disable, or the base class's own stop
+        # when a fault latches) is the tick detection is measured to
+        if self._live and self.injected and self.safe_tick is None:
             self.safe_tick = self.reads - 1
-        self.enabled = False
+        self._live = False
         self.io.disable()
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.io.close()
 
     def stats(self) -> dict:

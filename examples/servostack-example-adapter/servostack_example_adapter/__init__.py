@@ -42,7 +42,6 @@ class LoopbackServoIO(ServoIO):
         self._gain = np.asarray(torque_per_volt, dtype=np.float64)
         self._viscous = np.asarray(viscous, dtype=np.float64)
         self._counts_per_rad = np.asarray(spec.counts_per_rev, dtype=np.float64) / (2 * math.pi)
-        self._limit = np.asarray(spec.volt_limit, dtype=np.float64)
         self._mask = (1 << spec.counter_bits) - 1
         self._theta = np.zeros(n)
         self._omega = np.zeros(n)
@@ -51,21 +50,21 @@ class LoopbackServoIO(ServoIO):
         self._time = 0.0
         self._fault_after = drive_fault_after_s
         self._drive_fault_code = 0
-        self.opened = self.enabled = False
 
-    def open(self) -> None:
+    # ServoIO's public methods do the shared work (gating, NaN -> 0 V + fault, clipping, fault
+    # latching, freshness); an adapter fills these hooks.
+
+    def _open(self) -> None:
         if not self._inertia.all():
             raise DriveError("example_loopback: the toy drive does not answer (zero inertia)")
-        self.opened = True
 
-    def enable(self) -> None:
-        if not self.opened:
-            raise DriveError("example_loopback: enable() before open()")
-        self._drive_fault_code = 0            # enabling clears the drive's latched fault
+    def _enable(self) -> None:
         self._volts[:] = 0.0
-        self.enabled = True
 
-    def read(self) -> Feedback:
+    def _reset_fault(self) -> None:
+        self._drive_fault_code = 0            # only the explicit reset clears the drive's latched fault
+
+    def _read(self) -> Feedback:
         fb = self._fb
         fb.time_s = self._time
         raw = np.floor(self._theta * self._counts_per_rad).astype(np.int64)
@@ -75,10 +74,10 @@ class LoopbackServoIO(ServoIO):
                           f"toy drive fault 0x{code:02x}") if code else None)
         return fb
 
-    def write(self, volts: np.ndarray) -> None:
-        if self.enabled and self._drive_fault_code == 0:
-            np.clip(np.nan_to_num(np.asarray(volts, dtype=np.float64), nan=0.0), -self._limit, self._limit,
-                    out=self._volts)
+    def _write(self, volts: np.ndarray) -> None:
+        # volts arrive finite and clipped (0 V when disabled or faulted): ServoIO.write did that
+        if self._drive_fault_code == 0:
+            self._volts[:] = volts
         else:
             self._volts[:] = 0.0
         dt = self.spec.period_s
@@ -89,13 +88,8 @@ class LoopbackServoIO(ServoIO):
         if self._fault_after is not None and self._time >= self._fault_after and self.enabled:
             self._drive_fault_code = OVER_CURRENT
 
-    def disable(self) -> None:
-        self.enabled = False
+    def _disable(self) -> None:
         self._volts[:] = 0.0
-
-    def close(self) -> None:
-        self.disable()
-        self.opened = False
 
 
 OPTIONS = Mapping({
