@@ -227,12 +227,27 @@ def merge(base: dict, over: dict) -> dict:
     return out
 
 
+# keys that name a file: a relative path is relative to the config file that writes it
+PATH_KEYS = (("robot", "model", "urdf"),)
+
+
+def _resolve_paths(data: dict, folder: Path) -> None:
+    for keys in PATH_KEYS:
+        node = data
+        for key in keys[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        value = node.get(keys[-1]) if isinstance(node, dict) else None
+        if isinstance(value, str) and value and not os.path.isabs(value):
+            node[keys[-1]] = str(folder / value)
+
+
 def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = "config") -> dict:
     """Read a YAML config and everything it ``extends``, merged, not yet validated."""
     path = Path(path).resolve()
     if path in _seen:
         raise ConfigError(f"circular extends: {' -> '.join(p.name for p in _seen + (path,))}", "extends")
     data = _read_yaml(path, _key)
+    _resolve_paths(data, path.parent)
     parents = data.pop("extends", [])
     if isinstance(parents, str):
         parents = [parents]

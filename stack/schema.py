@@ -65,6 +65,8 @@ ROBOT = Mapping({
     "model": Mapping({
         "urdf": String("", doc="URDF file of a serial arm (Pinocchio, servostack[urdf]); "
                                "relative to the config file that names it"),
+        "dynamics": Choice(["compiled", "pinocchio"], "compiled",
+                           doc="URDF arms: compiled RNEA/CRBA kernels, or Pinocchio's ABA/CRBA calls"),
     }),
     "deadband": Mapping({
         # non-symmetric amplifier dead band (Tao & Kokotović 1994): output m_r (v - b_r) above b_r,

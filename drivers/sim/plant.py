@@ -18,8 +18,8 @@ eq. (22), L̄ θ̈ + h̄ = u with L̄ = M/K, which is what the learning law uses
 The formulas above are the AdeptOne closed form (``stack.robot.adeptone``), compiled here as the fast
 path (``step_plant``).  Any other :class:`stack.robot.RobotModel` is stepped by the same RK4 scheme
 over its own ``forward_dynamics`` and ``friction`` (``ModelStepper``), with gear ratio r:
-T_e τ̇ + τ = K r (v − f_v θ̇) and M(θ) θ̈ + h(θ, θ̇) + b_v θ̇ + K r D(θ̇) = τ.  A model may offer a
-compiled stepper of its own (``model.compiled_stepper(...)``, used when present).
+T_e τ̇ + τ = K r (v − f_v θ̇) and M(θ) θ̈ + h(θ, θ̇) + b_v θ̇ + K r D(θ̇) = τ.  A model with compiled
+serial-chain parameters (``model.chain``, URDF robots) is stepped by the compiled ``step_chain``.
 """
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ import numpy as np
 
 from stack.jit import njit
 from stack.robot import RobotModel, robot_model_from_config
+from stack.robot.chain import forward_dynamics as chain_forward_dynamics
 
 # parameter vector layout (per joint j: index base + j)
 P_A1, P_A2, P_A3 = 0, 1, 2
@@ -122,6 +123,88 @@ def step_plant(p: np.ndarray, u: np.ndarray, x: np.ndarray, period: float, subst
     for j in range(2):
         if p[P_TE + j] <= 0.0:
             x[4 + j] = p[P_K + j] * (v[j] - p[P_FV + j] * x[2 + j])
+
+
+# rows of the per-joint actuator matrix of ``step_chain``
+A_K, A_FV, A_TE, A_DC, A_DS, A_VS, A_EPS, A_BV, A_BR, A_BL, A_MR, A_ML = range(12)
+
+
+def pack_actuators(model: RobotModel, deadband: dict) -> np.ndarray:
+    """The (12 × n) actuator and dead-band matrix ``step_chain`` reads (rows ``A_*``)."""
+    a = model.actuators
+    return np.array([a.joint_torque_per_volt, a.back_emf_V_s_per_rad, a.electrical_time_constant_s,
+                     a.coulomb_V, a.stribeck_V, a.stribeck_velocity_rad_s, a.friction_smoothing_rad_s,
+                     a.viscous_Nms_per_rad, deadband["right_V"], deadband["left_V"],
+                     deadband["slope_right"], deadband["slope_left"]], dtype=np.float64)
+
+
+@njit
+def _chain_derivatives(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
+                       inertia: np.ndarray, armature: np.ndarray, gravity: np.ndarray, pa: np.ndarray,
+                       v: np.ndarray, x: np.ndarray, scratch: np.ndarray, M: np.ndarray, L: np.ndarray,
+                       h: np.ndarray, tau: np.ndarray, dx: np.ndarray) -> None:
+    n = v.shape[0]
+    for j in range(n):
+        w = x[n + j]
+        fric = (pa[A_DC, j] + pa[A_DS, j] * math.exp(-(w / pa[A_VS, j]) ** 2)) * math.tanh(w / pa[A_EPS, j])
+        te = pa[A_TE, j]
+        target = pa[A_K, j] * (v[j] - pa[A_FV, j] * w)
+        t = x[2 * n + j] if te > 0.0 else target
+        tau[j] = t - pa[A_BV, j] * w - pa[A_K, j] * fric
+        dx[2 * n + j] = (target - x[2 * n + j]) / te if te > 0.0 else 0.0
+        dx[j] = w
+    chain_forward_dynamics(rot, pos, axis, prismatic, inertia, armature, gravity, x[0:n], x[n:2 * n],
+                           tau, scratch, M, L, h, dx[n:2 * n])
+
+
+@njit
+def step_chain(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
+               inertia: np.ndarray, armature: np.ndarray, gravity: np.ndarray, pa: np.ndarray,
+               u: np.ndarray, x: np.ndarray, period: float, substeps: int, work: np.ndarray,
+               scratch: np.ndarray, M: np.ndarray, L: np.ndarray) -> None:
+    """``step_plant`` for a serial chain of n joints (``stack.robot.chain``): the voltage model of
+    eqs. (1)-(3) per joint, RK4 sub-steps.  ``work`` is (8, 3n) scratch."""
+    n = u.shape[0]
+    m = 3 * n
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    v, h, tau = work[5, 0:n], work[6, 0:n], work[7, 0:n]
+    for j in range(n):
+        v[j] = dead_band(u[j], pa[A_BR, j], pa[A_BL, j], pa[A_MR, j], pa[A_ML, j])
+    dt = period / substeps
+    for _ in range(substeps):
+        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, x, scratch, M, L, h, tau, k1)
+        for i in range(m):
+            xt[i] = x[i] + 0.5 * dt * k1[i]
+        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k2)
+        for i in range(m):
+            xt[i] = x[i] + 0.5 * dt * k2[i]
+        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k3)
+        for i in range(m):
+            xt[i] = x[i] + dt * k3[i]
+        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k4)
+        for i in range(m):
+            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    for j in range(n):
+        if pa[A_TE, j] <= 0.0:
+            x[2 * n + j] = pa[A_K, j] * (v[j] - pa[A_FV, j] * x[n + j])
+
+
+class ChainStepper:
+    """Steps a model with compiled serial-chain parameters (``model.chain``) by ``step_chain``."""
+
+    def __init__(self, model: RobotModel, deadband: dict) -> None:
+        c = model.chain
+        n = model.joints
+        self.args = (c.rot, c.pos, c.axis, c.prismatic, c.inertia, c.armature, c.gravity,
+                     pack_actuators(model, deadband))
+        self.work = np.zeros((8, 3 * n))
+        self.scratch = np.zeros((n, 6, 6))
+        self.M = np.zeros((n, n))
+        self.L = np.zeros((n, n))
+        step_chain(*self.args, np.zeros(n), np.zeros(3 * n), 0.001, 1, self.work, self.scratch, self.M, self.L)
+
+    def step(self, u: np.ndarray, x: np.ndarray, period: float, substeps: int) -> None:
+        step_chain(*self.args, u, x, period, substeps, self.work, self.scratch, self.M, self.L)
 
 
 @njit
@@ -225,9 +308,8 @@ class SimPlant:
             self._work = np.zeros((6, 6))
             self._stepper = None
         else:
-            compiled = getattr(self.model, "compiled_stepper", None)
-            self._stepper = compiled(robot["deadband"]) if compiled is not None else \
-                ModelStepper(self.model, robot["deadband"])
+            chain = getattr(self.model, "chain", None) is not None
+            self._stepper = (ChainStepper if chain else ModelStepper)(self.model, robot["deadband"])
         self.reset()
         # compile / load the kernels now, not in the first (possibly paced) tick
         if self._stepper is None:
