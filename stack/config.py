@@ -116,6 +116,18 @@ class Vector(Spec):
         super().__init__(default, doc)
         self.item, self.length = item, length
 
+    def fill_default(self, path: str, ctx: dict) -> Any:
+        """Per-joint defaults are written for the 2-joint AdeptOne: a uniform one ([0, 0]) is
+        repeated for any number of joints; any other is required when robot.joints differs."""
+        n = ctx.get("joints", 2)
+        d = self.default
+        if self.length == "joints" and isinstance(d, (list, tuple)) and len(d) != n:
+            if d and all(x == d[0] for x in d):
+                return self.validate([copy.deepcopy(d[0]) for _ in range(n)], path, ctx)
+            raise ConfigError(f"required for robot.joints = {n} (one value per joint); the default "
+                              f"{_show(d)} is the 2-joint AdeptOne's", path)
+        return super().fill_default(path, ctx)
+
     def validate(self, value: Any, path: str, ctx: dict) -> Any:
         n = ctx.get("joints", 2) if self.length == "joints" else self.length
         what = "numbers" if isinstance(self.item, Number) else "values"

@@ -11,6 +11,7 @@ from typing import Any
 from stack.config import (_MISSING, Any_, Bool, Choice, ConfigError, Mapping, Number, String,
                           Tagged, Vector)
 from stack.deadzone import SCHEMA as DEADZONE_SCHEMA
+from stack.robot import joint_count
 from stack.safety import SCHEMA as SAFETY_SCHEMA
 from stack.velocity import SCHEMA as VELOCITY_SCHEMA
 
@@ -35,7 +36,8 @@ def _check_limits(section: dict, path: str) -> None:
 
 ROBOT = Mapping({
     "name": String("robot"),
-    "joints": Number(2, integer=True, min=1, max=16),
+    "joints": Number(lambda ctx: ctx["joints"], integer=True, min=1, max=16,
+                     doc="2 for the AdeptOne closed form; a URDF arm's joint count by default"),
     "period_s": Number(0.001, positive=True, max=1.0, doc="control period"),
     "kinematics": Mapping({
         "l1_m": Number(0.425, positive=True),
@@ -183,8 +185,7 @@ def validate(raw: dict) -> dict:
     """Validate a merged raw config against the schema; returns it with every default filled."""
     if not isinstance(raw, dict):
         raise ConfigError(f"expected a mapping at the top level, got {type(raw).__name__}")
-    joints = raw.get("robot", {}).get("joints", 2) if isinstance(raw.get("robot"), dict) else 2
-    ctx = {"joints": Number(integer=True, min=1, max=16).validate(joints, "robot.joints", {})}
+    ctx = {"joints": joint_count(raw.get("robot"))}
     period = raw.get("robot", {}).get("period_s", 0.001) if isinstance(raw.get("robot"), dict) else 0.001
     ctx["period_s"] = Number(positive=True, max=1.0).validate(period, "robot.period_s", {})
     if not isinstance(raw.get("driver", {}), dict) or not isinstance(

@@ -58,8 +58,9 @@ def _child_links(path: Path) -> dict[str, str]:
     return out
 
 
-def load_urdf(path: str | os.PathLike, joints: int, rotor_armature: np.ndarray | None = None):
-    """Build and check the Pinocchio model of a serial arm; returns (model, joint names)."""
+def load_urdf(path: str | os.PathLike, joints: int | None, rotor_armature: np.ndarray | None = None):
+    """Build and check the Pinocchio model of a serial arm; returns (model, joint names).
+    ``joints`` (when given) must equal the file's joint count."""
     pin = _pinocchio()
     path = Path(path)
     if not path.is_file():
@@ -93,7 +94,9 @@ def load_urdf(path: str | os.PathLike, joints: int, rotor_armature: np.ndarray |
             link = children.get(name, "?")
             raise ConfigError(f"{path.name}: link {link!r} has an inertia tensor that is not positive "
                               f"semi-definite (eigenvalues {np.round(eig, 6).tolist()})", KEY)
-    if model.nv != joints:
+    if model.nv == 0:
+        raise ConfigError(f"{path.name}: no revolute or prismatic joint", KEY)
+    if joints is not None and model.nv != joints:
         raise ConfigError(f"{path.name} has {model.nv} joints ({', '.join(names) or 'none'}), "
                           f"robot.joints is {joints}", "robot.joints")
     if rotor_armature is not None:
