@@ -1,10 +1,12 @@
 """The control loop: one tick is read → estimate → control → compensate → limit → write → record.
 
 ``ControlLoop`` owns the core's blocks for one ServoIO: encoder decoding, velocity estimation, the
-PID term u_l (eq. 9), the network term u_n (eq. 10) and its learning law (eqs. 12-27), dead-zone
-compensation, the safety supervisor and the recorder.  ``run_segment`` runs a stretch of a
-precomputed desired trajectory with the network's output and learning switched on or off, and
-stops at the first fault after driving the servo to its safe state (0 V, disabled, learning
+controller (``stack.controllers``, chosen by ``controller.kind``: the paper's PD u_l (eq. 9) +
+network u_n (eq. 10) and its learning law (eqs. 12-27) by default), dead-zone compensation, the
+safety supervisor and the recorder.  The supervisor, the budget on u_n, the compensation and the
+limits are the loop's, applied to every controller.  ``run_segment`` runs a stretch of a
+precomputed desired trajectory with the controller's output (u_n) and learning switched on or off,
+and stops at the first fault after driving the servo to its safe state (0 V, disabled, learning
 frozen).  Data flows one way through a tick; all buffers are allocated once.
 """
 from __future__ import annotations
@@ -20,15 +22,13 @@ import numpy as np
 from stack.deadzone import DeadZoneCompensator
 from stack.encoder import EncoderDecoder
 from stack.errors import BusError, DriveError
+from stack.controllers import make_controller
 from stack.jit import njit
-from stack.model import NominalModel
-from stack.network import NeuralController
 from stack.pacing import DeadlinePacer
-from stack.pid import PID
 from stack.robot import robot_model_from_config
-from stack.safety import SafetySupervisor, check_state, clip_voltage, limit_outputs, project_weights
-from stack.sensitivity import Sensitivity
+from stack.safety import SafetySupervisor, check_state, clip_voltage, limit_outputs
 from stack.servoio import Fault, FaultCode, ServoIO
+from stack.trajectory import delayed
 from stack.velocity import make_estimator
 
 # consecutive ticks whose feedback time stamp does not advance before it is a DRIVE_TIMEOUT fault
@@ -39,21 +39,17 @@ SIGNALS = ("theta_d", "theta", "theta_dot_d", "theta_dot", "u_l", "u_n", "u")
 
 
 @njit
-def prepare(k: int, pos_d: np.ndarray, vel_d: np.ndarray, theta: np.ndarray, vel: np.ndarray,
-            error_input: bool, qd: np.ndarray, e: np.ndarray, x: np.ndarray) -> None:
-    """q_d, e = q_d − q (eq. 11) and the network input: q = [θ, θ̇] (Fig. 4) or e (Fig. 3)."""
+def tick_inputs(k: int, pos_d: np.ndarray, vel_d: np.ndarray, vel_cmp: np.ndarray, acc_d: np.ndarray,
+                theta: np.ndarray, vel: np.ndarray, qd: np.ndarray, ad: np.ndarray, e: np.ndarray) -> None:
+    """q_d = [θd; θ̇d], θ̈d and e = q_d − q (eq. 11), the velocity error against ``vel_cmp``
+    (θ̇d itself, or θ̇d delayed by the estimator's lag: ``controller.velocity_error``)."""
     n = theta.shape[0]
     for j in range(n):
         qd[j] = pos_d[k, j]
         qd[n + j] = vel_d[k, j]
+        ad[j] = acc_d[k, j]
         e[j] = qd[j] - theta[j]
-        e[n + j] = qd[n + j] - vel[j]
-        if error_input:
-            x[j] = e[j]
-            x[n + j] = e[n + j]
-        else:
-            x[j] = theta[j]
-            x[n + j] = vel[j]
+        e[n + j] = vel_cmp[k, j] - vel[j]
 
 
 @njit
@@ -96,22 +92,29 @@ class ControlLoop:
         self.encoder = EncoderDecoder(self.spec.counts_per_rev, self.spec.counter_bits)
         self.estimator = make_estimator(ctl["velocity"], n, self.period_s,
                                         rad_per_count=self.encoder.rad_per_count)
-        self.pid = PID(ctl["pid"], ctl["gain_units"])
-        self.network = NeuralController(ctl["network"], n)
-        # the robot's model (stack.robot) and the learning law's nominal one (controller.model_error
-        # applied): model-based controllers take ``self.nominal_model`` (a RobotModel) too
+        # the robot's model (stack.robot), shared with the controller; model-based controllers and
+        # the learning law apply controller.model_error to it (``self.nominal_model``)
         self.robot_model = robot_model_from_config(robot)
-        self.model = NominalModel(self.robot_model, ctl["model_error"], ctl["model_coupling"] == "coupled")
-        self.nominal_model = self.model.model
-        self.sensitivity = Sensitivity(ctl["sensitivity"], self.model, n, self.period_s)
+        self.controller = make_controller(cfg, n, self.period_s, self.robot_model)
+        ctl_obj = self.controller
+        self.pid = ctl_obj.pid
+        # the paper's controller's blocks, for tools and tests (None for other kinds)
+        self.network = getattr(ctl_obj, "network", None)
+        self.sensitivity = getattr(ctl_obj, "sensitivity", None)
+        self.model = getattr(ctl_obj, "model", None)
+        self.nominal_model = ctl_obj.nominal_model
+        self.lag_matched = ctl["velocity_error"] == "lag_matched"
+        self.velocity_lag_s = self.estimator.lag_s
         self.deadzone = DeadZoneCompensator(ctl["deadzone"])
         volt_limit = np.minimum(np.asarray(self.spec.volt_limit, dtype=np.float64),
                                 np.asarray(robot["volt_limit_V"], dtype=np.float64))
         self.safety = SafetySupervisor(cfg["safety"], robot, volt_limit)
-        self.error_input = ctl["structure"] == "fig3"
         self.qd = np.zeros(2 * n)
+        self.ad = np.zeros(n)
         self.e = np.zeros(2 * n)
-        self.u_n = self.network.output     # the network writes u_n here; the budget clips it in place
+        self.controller.bind(self.qd, self.ad, self.e)
+        self.u_l = self.controller.u_l
+        self.u_n = self.controller.u_n     # the controller writes u_n here; the budget clips it in place
         self.u_sum = np.zeros(n)
         self.u = np.zeros(n)
         self._zero = np.zeros(n)
@@ -130,18 +133,19 @@ class ControlLoop:
         n = self.n
         theta, vel = np.zeros(n), np.zeros(n)
         rows = np.zeros((1, n))
-        qd, e = np.zeros(2 * n), np.zeros(2 * n)
+        qd, ad, e = np.zeros(2 * n), np.zeros(n), np.zeros(2 * n)
         copy.deepcopy(self.encoder).update(np.zeros(n, dtype=np.int64))
         copy.deepcopy(self.estimator).update(theta, self.period_s)
-        net = copy.deepcopy(self.network)
-        prepare(0, rows, rows, theta, vel, self.error_input, qd, e, net.x)
-        u_l = copy.deepcopy(self.pid).update(e[:n], e[n:], qd[n:], self.period_s)
-        net.forward()
-        net.learn(e, copy.deepcopy(self.sensitivity).update(theta, self.period_s))
+        tick_inputs(0, rows, rows, rows, rows, theta, vel, qd, ad, e)
+        ctl = copy.deepcopy(self.controller)
+        ctl.bind(qd, ad, e)
+        ctl.command(0, theta, vel, self.period_s, False)
+        ctl.command(0, theta, vel, self.period_s, True)
+        ctl.adapt(0, theta, vel, self.period_s)
+        u_l, u_n = ctl.u_l, ctl.u_n
         sup = self.safety
-        check_state(theta, vel, e[:n], qd[n:], u_l, np.zeros(n), sup.limits, np.zeros(1, dtype=np.int64))
-        project_weights(net.W, net.V, sup.weight_norm_max)
-        u_n, u_sum, u = np.zeros(n), np.zeros(n), np.zeros(n)
+        check_state(theta, vel, e[:n], qd[n:], u_l, u_n, sup.limits, np.zeros(1, dtype=np.int64))
+        u_sum, u = np.zeros(n), np.zeros(n)
         limit_outputs(u_l, u_n, True, sup.nn_budget, u_sum)
         dz = copy.deepcopy(self.deadzone)
         dz.enabled = True
@@ -171,8 +175,7 @@ class ControlLoop:
             return self.encoder.theta
         theta = self.encoder.reset(fb.counts)
         self.estimator.reset(theta)
-        self.pid.reset()
-        self.sensitivity.reset()
+        self.controller.reset()
         self._last_time = fb.time_s
         self.enabled = True
         self.stop_requested = None
@@ -216,9 +219,15 @@ class ControlLoop:
     # ------------------------------------------------------------------ the tick
 
     def run_segment(self, pos_d: np.ndarray, vel_d: np.ndarray, *, nn_output: bool, learning: bool,
-                    pacer: DeadlinePacer | None = None) -> SegmentResult:
-        """Track the desired rows ``pos_d``/``vel_d`` (ticks × joints, rad, rad/s), one row a tick."""
+                    pacer: DeadlinePacer | None = None, acc_d: np.ndarray | None = None) -> SegmentResult:
+        """Track the desired rows ``pos_d``/``vel_d``/``acc_d`` (ticks × joints, rad, rad/s, rad/s²),
+        one row a tick (``acc_d`` defaults to the difference of ``vel_d``).  ``nn_output`` switches
+        the controller's u_n on (off: the configured PD alone), ``learning`` its learning."""
         ticks = pos_d.shape[0]
+        if acc_d is None:
+            acc_d = (np.gradient(vel_d, self.period_s, axis=0) if ticks > 1 else np.zeros_like(vel_d))
+        vel_cmp = (delayed(vel_d, acc_d, self.velocity_lag_s, self.period_s)
+                   if self.lag_matched and self.velocity_lag_s > 0.0 else vel_d)
         n = self.n
         rec = np.zeros((ticks, 1 + len(SIGNALS) * n))
         if not self.enabled:
@@ -227,17 +236,13 @@ class ControlLoop:
         nn_output = nn_output or learning
         read, write = self.io.read, self.io.write
         enc_update, est_update = self.encoder.update, self.estimator.update
-        pid_update = self.pid.update
-        net = self.network
-        fwd, learn = net.forward, net.learn
-        sens_update = self.sensitivity.update
+        command, adapt = self.controller.command, self.controller.adapt
         comp = self.deadzone.apply
         sup = self.safety
-        qd, e, x, u_n, u_sum, u = self.qd, self.e, net.x, self.u_n, self.u_sum, self.u
-        e_pos, e_vel, vd_now = e[:n], e[n:], qd[n:]
-        W, V, wmax = net.W, net.V, sup.weight_norm_max
+        qd, ad, e, u_l, u_n, u_sum, u = self.qd, self.ad, self.e, self.u_l, self.u_n, self.u_sum, self.u
+        e_pos, vd_now = e[:n], qd[n:]
         limits, where, budget, volt_limit = sup.limits, sup.where, sup.nn_budget, sup.volt_limit
-        period, error_input = self.period_s, self.error_input
+        period = self.period_s
         last_t = self._last_time
         fault: Fault | None = None
         k = 0
@@ -274,18 +279,15 @@ class ControlLoop:
                 last_t = t
                 theta = enc_update(fb.counts)
                 vel = est_update(theta, dt)                                   # estimate
-                prepare(k, pos_d, vel_d, theta, vel, error_input, qd, e, x)
-                u_l = pid_update(e_pos, e_vel, vd_now, dt)                    # control: eq. (9)
-                if nn_output:
-                    fwd()                                                     # eq. (10): into u_n
+                tick_inputs(k, pos_d, vel_d, vel_cmp, acc_d, theta, vel, qd, ad, e)
+                command(k, theta, vel, dt, nn_output)                         # control: u_l, u_n
                 code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
                 if code:
                     fault = Fault(sup.fault_code(code), int(sup.where[0]), "")
                     break
                 if learning:
-                    learn(e, sens_update(theta, dt))                          # eqs. (12)-(27)
-                    if not project_weights(W, V, wmax):
-                        fault = Fault(FaultCode.NON_FINITE, None, "network weights not finite")
+                    if not adapt(k, theta, vel, dt):                          # e.g. eqs. (12)-(27)
+                        fault = Fault(FaultCode.NON_FINITE, None, "learned state (network weights) not finite")
                         break
                 limit_outputs(u_l, u_n, nn_output, budget, u_sum)            # eq. (8), budget
                 comp(u_sum, u)                                                # compensate

@@ -1,6 +1,6 @@
 """The neural-network controller u_n = V f(W q) of eq. (10) and its learning law, eqs. (11)-(21).
 
-Three layers: 2n inputs, ``hidden`` sigmoid nodes (the logistic f = 1/(1 + e^−z), or the bipolar
+Three layers: 2n inputs (3n for the desired-state input [θd, θ̇d, θ̈d], ``network.input: desired``), ``hidden`` sigmoid nodes (the logistic f = 1/(1 + e^−z), or the bipolar
 sigmoid tanh z with ``activation: tanh``), m = n linear outputs (paper: 4-4-2, no bias;
 a bias input on each layer is an option).  Shapes: W is (inputs [+1], hidden), V is (hidden [+1], m),
 so z_j = Σ_s w_sj q_s and u_nk = Σ_j v_jk f_j as in the paper.
@@ -79,10 +79,10 @@ def learn(e: np.ndarray, b: np.ndarray, x: np.ndarray, f: np.ndarray, W: np.ndar
 class NeuralController:
     """The 2n-l-m network with its weights, scratch buffers and the learning law."""
 
-    def __init__(self, section: dict, joints: int) -> None:
+    def __init__(self, section: dict, joints: int, inputs: int | None = None) -> None:
         self.bias = bool(section["bias"])
         self.bipolar = section["activation"] == "tanh"
-        self.inputs = 2 * joints
+        self.inputs = 2 * joints if inputs is None else int(inputs)     # 3n for the desired-state input
         self.hidden = int(section["hidden"])
         self.outputs = joints
         self.gamma = np.asarray(section["gamma"], dtype=np.float64)

@@ -58,7 +58,7 @@ def pid_step(e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float,
 class PID:
     """Per-joint PID of eq. (9) over preallocated arrays."""
 
-    def __init__(self, section: dict, gain_units: str) -> None:
+    def __init__(self, section: dict, gain_units: str, out: np.ndarray | None = None) -> None:
         self.gains = np.array([section["kp"], section["kv"], section["ki"], section["velocity_feedforward"],
                                section["integrator_limit_V"], section["output_limit_V"]], dtype=np.float64)
         self.kp, self.kv, self.ki = self.gains[KP], self.gains[KV], self.gains[KI]
@@ -67,7 +67,7 @@ class PID:
         n = self.gains.shape[1]
         self.integrator = np.zeros(n)
         self.saturated = np.zeros(n, dtype=np.int8)
-        self.output = np.zeros(n)
+        self.output = np.zeros(n) if out is None else out     # a controller may own the array
 
     def reset(self) -> None:
         """Clear the integrator and the output (on enable and re-enable)."""

@@ -5,7 +5,8 @@ Layout of ``--out DIR``:
 * ``summary.json`` - the schema of DESIGN.md ("Command line and results");
 * ``trial_<k>.csv`` - t_s, then per joint θd, θ (deg), θ̇d, θ̇ estimated (deg/s), u_l, u_n, u (V);
 * ``weights.json`` - the trained network (``stack.weights``), written only by a run that ended
-  without a fault, so a failed run never replaces the last good weights;
+  without a fault, so a failed run never replaces the last good weights (another learning
+  controller writes its learned state to ``controller_state.json``);
 * ``fig7_positions.png`` ... ``fig10_inputs_joint2.png`` - when matplotlib is installed.
 """
 from __future__ import annotations
@@ -17,7 +18,6 @@ import numpy as np
 from stack.atomic import write_json_atomic
 from stack.config import config_hash
 from stack.loop import SIGNALS
-from stack.weights import load_weights, save_weights
 
 UNITS = {"theta_d": "deg", "theta": "deg", "theta_dot_d": "deg_s", "theta_dot": "deg_s",
          "u_l": "V", "u_n": "V", "u": "V"}
@@ -56,11 +56,10 @@ def write_results(out: Path, runner, summary: dict) -> None:
             data = to_output_units(rec.record[::decimate], n)
             np.savetxt(out / f"trial_{rec.summary['trial']}.csv", data, delimiter=",", header=header,
                        comments="", fmt="%.9g")
-    if not runner.faults and runner.trials:
-        net = runner.loop.network
-        save_weights(out / "weights.json", net.W, net.V, shape=net.shape, bias=net.bias,
-                     config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
-        summary["weights"] = "weights.json"
+    ctl = runner.loop.controller
+    if not runner.faults and runner.trials and ctl.learns:
+        ctl.save(out / ctl.state_file, config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
+        summary["weights"] = ctl.state_file
     if cfg["output"]["figures"] and runner.trials:
         from stack.figures import write_figures
         summary["figures"] = write_figures(out, runner.trials, n)
@@ -68,8 +67,5 @@ def write_results(out: Path, runner, summary: dict) -> None:
 
 
 def resume_weights(runner, path: Path | str) -> None:
-    """Load a weights file into the runner's network (``servostack run --weights FILE``)."""
-    net = runner.loop.network
-    doc = load_weights(path, shape=net.shape, bias=net.bias)
-    net.set_weights(doc["W"], doc["V"])
-    runner.trials_learned = doc["trials_learned"]
+    """Load a weights (learned state) file into the runner's controller (``servostack run --weights FILE``)."""
+    runner.trials_learned = runner.loop.controller.load(path)

@@ -98,14 +98,16 @@ class TrialRunner:
                 self.faults.append(seg.fault)
                 self.progress(f"lead-in stopped on fault: {seg.fault}")
                 return self.trials
+        ctl = loop.controller
+        ctl.plan(*self.traj.sample(np.arange(self.ticks_per_trial) * self.period_s))
         for trial in range(learning_trials + 1):
             learning = trial > 0
             start = trial * self.ticks_per_trial
             t = (start + np.arange(self.ticks_per_trial)) * self.period_s
-            pos, vel, _ = self.traj.sample(t)
-            loop.sensitivity.reset()
+            pos, vel, acc = self.traj.sample(t)
+            ctl.begin_trial(trial, self.ticks_per_trial, learning)
             seg = loop.run_segment(pos, vel, nn_output=learning, learning=learning,
-                                   pacer=self._pacer(len(pos)))
+                                   pacer=self._pacer(len(pos)), acc_d=acc)
             if learning and seg.ticks:
                 self.trials_learned += 1
             rec = self._summarise(trial, learning, seg)
@@ -118,6 +120,7 @@ class TrialRunner:
             if seg.fault is not None:
                 self.faults.append(seg.fault)
                 break
+            ctl.end_trial(trial < learning_trials and not loop.learning_frozen)
         return self.trials
 
     def _summarise(self, trial: int, learning: bool, seg: SegmentResult) -> TrialRecord:

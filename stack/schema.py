@@ -10,6 +10,7 @@ from typing import Any
 
 from stack.config import (_MISSING, Any_, Bool, Choice, ConfigError, Mapping, Number, String,
                           Tagged, Vector)
+from stack.controllers import schema as controllers_schema
 from stack.deadzone import SCHEMA as DEADZONE_SCHEMA
 from stack.robot import joint_count
 from stack.safety import SCHEMA as SAFETY_SCHEMA
@@ -118,6 +119,7 @@ NETWORK = Mapping({
     "lambda": Number(0.01, min=0.0, doc="input-layer rate λ_ij, eq. (13)"),
     "init_scale": Number(0.5, min=0.0, doc="W ~ U(-s, s); V starts at 0"),
     "seed": Number(0, integer=True, min=0),
+    "input": controllers_schema.NETWORK_INPUT,
 })
 
 SENSITIVITY = Tagged({
@@ -138,6 +140,7 @@ MODEL_ERROR = Mapping({
 })
 
 CONTROLLER = Mapping({
+    "kind": controllers_schema.KIND,
     "structure": Choice(["fig4", "fig3"], "fig4",
                         doc="fig4: network input q = [θ, θ̇]; fig3: network input is the tracking error"),
     "gain_units": Choice(["deg", "rad"], "deg", doc="units of the errors the PID gains act on"),
@@ -149,6 +152,12 @@ CONTROLLER = Mapping({
                              doc="L̄ of the learning law: full M(θ)/K, or its diagonal only"),
     "velocity": VELOCITY_SCHEMA,
     "deadzone": DEADZONE_SCHEMA,
+    "velocity_error": controllers_schema.VELOCITY_ERROR,
+    "dynamics_model": controllers_schema.DYNAMICS_MODEL,
+    "computed_torque": controllers_schema.COMPUTED_TORQUE,
+    "ilc": controllers_schema.ILC,
+    "slotine_li": controllers_schema.SLOTINE_LI,
+    "regression_guard": controllers_schema.REGRESSION_GUARD,
 })
 
 TRIALS = Mapping({

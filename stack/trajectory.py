@@ -55,3 +55,23 @@ class Trajectory:
     def start(self) -> np.ndarray:
         """θd(0): where a trial starts."""
         return self.sample(np.zeros(1))[0][0]
+
+
+def delayed(rows: np.ndarray, rate: np.ndarray, delay_s: float, period_s: float) -> np.ndarray:
+    """``rows`` (ticks × joints, one row a period) delayed by ``delay_s``: linear interpolation
+    between rows, and before the first row a linear extrapolation back along ``rate`` (the
+    derivative of ``rows``).  Used for θ̇d delayed by the velocity estimator's lag."""
+    ticks = rows.shape[0]
+    shift = delay_s / period_s
+    idx = np.arange(ticks) - shift
+    out = np.empty_like(rows)
+    lo = np.floor(idx).astype(np.int64)
+    frac = (idx - lo)[:, None]
+    inside = lo >= 0
+    a = np.clip(lo, 0, ticks - 1)
+    b = np.clip(lo + 1, 0, ticks - 1)
+    out[:] = rows[a] * (1.0 - frac) + rows[b] * frac
+    before = ~inside
+    if before.any():
+        out[before] = rows[0][None, :] + rate[0][None, :] * (idx[before][:, None] * period_s)
+    return out

@@ -84,6 +84,14 @@ class VelocityEstimator(abc.ABC):
         self.period_s = period_s
         self.velocity = np.zeros(joints)
 
+    @property
+    def lag_s(self) -> float:
+        """The estimate's own delay on a smooth trajectory at the nominal period (seconds): the
+        loop compares θ̇d delayed by this with the estimate (``controller.velocity_error:
+        lag_matched``).  0 for estimators without a lag (Kalman, PLL: unbiased on a constant
+        acceleration resp. velocity) and for the adaptive window, whose lag is not constant."""
+        return 0.0
+
     def reset(self, theta: np.ndarray, velocity: np.ndarray | None = None) -> None:
         """Re-sync to the measured state: the next update starts from ``theta`` (and ``velocity``)."""
         self.velocity[:] = 0.0 if velocity is None else velocity
@@ -120,6 +128,13 @@ class LowPassDifference(VelocityEstimator):
         self._last = np.zeros(joints)
         self._dt_cached = -1.0
         self._alpha = 1.0
+
+    @property
+    def lag_s(self) -> float:
+        """T/2 of the backward difference plus the low-pass's DC group delay (1 − α)/α · T."""
+        t = self.period_s
+        alpha = 1.0 if self.tau == 0.0 else 1.0 - math.exp(-t / self.tau)
+        return 0.5 * t + (1.0 - alpha) / alpha * t
 
     def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._last[:] = theta
@@ -214,6 +229,10 @@ class LeastSquaresFit(_WindowEstimator):
     def __init__(self, joints: int, period_s: float, window: int) -> None:
         super().__init__(joints, period_s, int(window))
         self.window = int(window)
+
+    @property
+    def lag_s(self) -> float:
+        return 0.5 * (self.window - 1) * self.period_s
 
     def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
         b = self._buf

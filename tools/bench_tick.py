@@ -19,7 +19,7 @@ import numpy as np
 
 from drivers.sim import SimServoIO
 from stack.config import load_config
-from stack.loop import ControlLoop, prepare, record_row
+from stack.loop import ControlLoop, record_row, tick_inputs
 from stack.safety import check_state, clip_voltage, limit_outputs
 from stack.trajectory import Trajectory
 
@@ -51,7 +51,7 @@ def stages(cfg: dict, calls: int) -> dict[str, float]:
     fb = io.read()
     theta = loop.encoder.update(fb.counts)
     v = loop.estimator.update(theta, loop.period_s)
-    qd, e, net, sup = loop.qd, loop.e, loop.network, loop.safety
+    qd, ad, e, sup, ctl = loop.qd, loop.ad, loop.e, loop.safety, loop.controller
     rec = np.zeros((1, 1 + 7 * n))
     u = np.full(n, 0.5)
     work = {
@@ -59,11 +59,9 @@ def stages(cfg: dict, calls: int) -> dict[str, float]:
         "write (sim: D/A + plant RK4)": lambda: io.write(u),
         "encoder decode": lambda: loop.encoder.update(fb.counts),
         "velocity estimate": lambda: loop.estimator.update(theta, loop.period_s),
-        "errors + network input": lambda: prepare(0, pos, vel, theta, v, False, qd, e, net.x),
-        "PID (eq. 9)": lambda: loop.pid.update(e[:n], e[n:], qd[n:], loop.period_s),
-        "network forward (eq. 10)": lambda: net.forward(),
-        "sensitivity (eq. 27)": lambda: loop.sensitivity.update(theta, loop.period_s),
-        "learning step (eqs. 12-21)": lambda: net.learn(e, loop.sensitivity.b),
+        "desired row + errors": lambda: tick_inputs(0, pos, vel, vel, pos, theta, v, qd, ad, e),
+        f"controller.command ({ctl.kind}: PID + u_n)": lambda: ctl.command(0, theta, v, loop.period_s, True),
+        f"controller.adapt ({ctl.kind}: learning)": lambda: ctl.adapt(0, theta, v, loop.period_s),
         "safety checks": lambda: check_state(theta, v, e[:n], qd[n:], loop.pid.output, loop.u_n,
                                              sup.limits, sup.where),
         "budget + dead zone + limit": lambda: (limit_outputs(loop.pid.output, loop.u_n, True, sup.nn_budget,

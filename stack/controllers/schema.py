@@ -1,0 +1,48 @@
+"""Config keys of the control laws (``controller.*``), defined beside them and imported by
+``stack.schema``.  The paper's reading is every default: ``kind: nn``, ``velocity_error: direct``,
+``network.input: measured``, the regression guard off."""
+from __future__ import annotations
+
+from stack.config import Bool, Choice, Mapping, Number, Vector
+
+KIND = Choice(["nn", "pd", "computed_torque", "idff", "ilc", "slotine_li"], "nn",
+              doc="the control law (stack.controllers)")
+
+VELOCITY_ERROR = Choice(["direct", "lag_matched"], "direct",
+                        doc="direct: θ̇d(t) − θ̇est (paper); lag_matched: θ̇d delayed by the estimator's "
+                            "own lag − θ̇est, for every controller")
+
+NETWORK_INPUT = Choice(["measured", "desired"], "measured",
+                       doc="fig4's input: measured [θ, θ̇] (paper) or desired [θd, θ̇d, θ̈d], scaled")
+
+DYNAMICS_MODEL = Choice(["exact", "nominal"], "exact",
+                        doc="model of computed_torque / idff / slotine_li's start: the robot's own "
+                            "parameters, or the nominal model (controller.model_error applied)")
+
+COMPUTED_TORQUE = Mapping({
+    "gains_from_pd": Bool(True, doc="outer loop = controller.pid divided by the model's inertia at θ2 = 0"),
+    "kp_per_s2": Vector(Number(min=0.0), "joints", [100.0, 100.0], doc="used if gains_from_pd is false"),
+    "kv_per_s": Vector(Number(min=0.0), "joints", [20.0, 20.0], doc="used if gains_from_pd is false"),
+})
+
+ILC = Mapping({
+    "learning_gain": Number(1.0, min=0.0, doc="Φ = g·kp, Γ = g·kv: a multiple of controller.pid"),
+    "q_cutoff_hz": Number(20.0, positive=True, doc="zero-phase Butterworth Q filter cut-off"),
+    "q_order": Number(2, integer=True, min=1, max=8),
+    "lead_ticks": Number(0, integer=True, min=0, max=1000, doc="phase lead of the update, ticks"),
+})
+
+SLOTINE_LI = Mapping({
+    "gamma": Number(0.02, min=0.0, doc="adaptation gain Γ = gamma·I on the normalised parameters"),
+    "lambda_per_s": Vector(Number(min=0.0), "joints", [0.0, 0.0],
+                           doc="Λ of s = ė + Λe; 0 = kp/kv of controller.pid (u_l is then K_D s)"),
+    "initial": Choice(["model", "zero"], "model", doc="â at start: controller.dynamics_model's values"),
+})
+
+REGRESSION_GUARD = Mapping({
+    "enabled": Bool(False, doc="restore the best learned state when a trial regresses (off: paper)"),
+    "threshold": Number(0.1, min=0.0, doc="a trial worse than the best by more than this fraction acts"),
+    "action": Choice(["lower_rate", "stop"], "lower_rate"),
+    "rate_factor": Number(0.5, positive=True, max=1.0, doc="learning rates multiplied by this"),
+    "max_restores": Number(3, integer=True, min=1, doc="after this many restores learning stops"),
+})
