@@ -24,7 +24,8 @@ public (do not override)       what the base does                             ho
                                the run (input scaling, table sizes)
 ``begin_trial(trial, ticks,    start of a trial                                ``_begin_trial()``
 learning)``
-``command(k, theta, vel, dt,   with the output off: the configured PD only     ``_command()``
+``command(k, theta, vel, dt,   with the output off: the configured PD only     ``_command()``,
+                                                                               ``_observe()``
 on)``                          (trial 0 and the lead-in are the same PD for
                                every kind); on: the law's u_l, u_n
 ``adapt(k, theta, vel, dt)``   one learning step; the learned state is kept    ``_adapt()``
@@ -65,6 +66,8 @@ class Controller(abc.ABC):
     kind: str = ""
     #: True if the law has learned state worth saving and restoring (regression guard, --weights)
     learns: bool = False
+    #: True if the law needs every tick's errors, output on or off (``_observe``; ILC)
+    observes: bool = False
     #: file name of the learned state in a run's output directory
     state_file: str = "controller_state.json"
 
@@ -80,10 +83,7 @@ class Controller(abc.ABC):
         self.u_n = np.zeros(joints)
         self.pid = PID(ctl["pid"], ctl["gain_units"], out=self.u_l)
         self.norm_max = float(cfg["safety"]["weight_norm_max"])
-        self.qd = np.zeros(2 * joints)
-        self.ad = np.zeros(joints)
-        self.e = np.zeros(2 * joints)
-        self._e_pos, self._e_vel, self._vd = self.e[:joints], self.e[joints:], self.qd[joints:]
+        self.bind(np.zeros(2 * joints), np.zeros(joints), np.zeros(2 * joints))
 
     # ------------------------------------------------------------------ public: common work
 
@@ -116,6 +116,8 @@ class Controller(abc.ABC):
         """Tick ``k``: u_l and u_n from the bound desired state and errors and the estimated state.
 
         With ``on`` false (trial 0, the lead-in) every kind is the configured PD/PID and u_n = 0."""
+        if self.observes:
+            self._observe(k)
         if on:
             self._command(k, theta, vel, dt)
         else:
@@ -192,6 +194,9 @@ class Controller(abc.ABC):
 
     def _begin_trial(self, trial: int, ticks: int, learning: bool) -> None:
         """Start of a trial."""
+
+    def _observe(self, k: int) -> None:
+        """See tick ``k``'s errors (called before ``_command`` when ``observes`` is set)."""
 
     @abc.abstractmethod
     def _command(self, k: int, theta: np.ndarray, vel: np.ndarray, dt: float) -> None:
