@@ -51,6 +51,8 @@ def _parser() -> argparse.ArgumentParser:
 
     drive = sub.add_parser("drive", help="run a simulated drive on a CAN bus")
     drive.add_argument("config")
+    drive.add_argument("--protocol", default="can",
+                       help="drive protocol: can (servostack's own), cia402 (CANopen CiA 402, needs canopen)")
     drive.add_argument("--interface", help="python-can interface (socketcan, virtual, ...)")
     drive.add_argument("--channel", help="CAN channel (vcan0, ...)")
     drive.add_argument("--bitrate", type=int)
@@ -163,9 +165,15 @@ def cmd_drive(args: argparse.Namespace) -> int:
     from importlib import metadata
     cfg = _load(args)
     eps = {ep.name: ep for ep in metadata.entry_points(group="servostack.simulated_drives")}
-    if "can" not in eps:
-        raise DriveError("no simulated CAN drive installed (entry point servostack.simulated_drives: can)")
-    serve = eps["can"].load()
+    protocol = args.protocol
+    if protocol not in eps:
+        known = ", ".join(sorted(eps)) or "none - is servostack installed?"
+        raise ConfigError(f"no simulated drive for protocol {protocol!r}; installed: {known}", "--protocol")
+    try:
+        serve = eps[protocol].load()
+    except ImportError as exc:
+        raise DriveError(f"the {protocol} drive could not be loaded ({exc}); for cia402: "
+                         "pip install 'servostack[cia402]'") from None
     return int(serve(cfg, interface=args.interface, channel=args.channel, bitrate=args.bitrate) or 0)
 
 
