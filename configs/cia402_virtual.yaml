@@ -14,10 +14,10 @@ driver:
     node_ids: [1, 2]              # CANopen node per joint
     eds: null                     # EDS/DCF per joint; null: the shipped drivers/cia402/servostack_cia402.eds
     rated_torque_mNm: null        # 0x6076: null reads the drive's (the emulated motors: 75000, 25000)
-    heartbeat_ms: 20              # 0x1017 written to each drive...
-    heartbeat_timeout_s: 0.05     # ...and a drive silent this long is DRIVE_TIMEOUT
-    master_heartbeat_ms: 20       # the master's heartbeat, watched by the drives (0x1016)...
-    master_timeout_ms: 100        # ...which react after this per 0x6007
+    heartbeat_ms: 50              # 0x1017 written to each drive...
+    heartbeat_timeout_s: 0.12     # ...and a drive silent this long is DRIVE_TIMEOUT
+    master_heartbeat_ms: 50       # the master's heartbeat, watched by the drives (0x1016)...
+    master_timeout_ms: 150        # ...which react after this per 0x6007
     abort_connection_option: 1    # 0x6007: fault when the master is lost
     quick_stop_option: 6          # 0x605A: quick stop, stay in QUICK STOP ACTIVE
     velocity_every_syncs: 10      # TPDO2 (velocity actual 0x606C) every 10th SYNC: bus load < 50 %

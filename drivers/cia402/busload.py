@@ -14,7 +14,7 @@ RPDO1_BYTES, TPDO1_BYTES, TPDO2_BYTES, HEARTBEAT_BYTES = 4, 6, 4, 1
 
 
 def cyclic_load(joints: int, period_s: float, bitrate: int, velocity_every: int = 1,
-                heartbeat_ms: int = 20, master_heartbeat_ms: int = 20) -> BusLoad:
+                heartbeat_ms: int = 50, master_heartbeat_ms: int = 50) -> BusLoad:
     """The steady-state load of ``joints`` CST drives exchanged at every SYNC of ``period_s``."""
     per_tick = frame_bits(0) + joints * (frame_bits(RPDO1_BYTES) + frame_bits(TPDO1_BYTES)
                                          + frame_bits(TPDO2_BYTES) / velocity_every)

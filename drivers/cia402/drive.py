@@ -110,6 +110,7 @@ class Axis:
         self.position_unwrapped = 0
         self.velocity = 0
         self.following_s = 0.0
+        self.quick_stops = 0
         self.master_heartbeat_at: float | None = None
         self.master_lost = False
         self.rpdos: list[PdoLayout] = []
@@ -278,6 +279,7 @@ class Axis:
 
     def quick_stop(self) -> None:
         """Torque to zero; stay in QUICK STOP ACTIVE for option codes 5-8, else on to SWITCH ON DISABLED."""
+        self.quick_stops += 1
         self.state = S.QUICK_STOP_ACTIVE if 5 <= self.quick_stop_option <= 8 else S.SWITCH_ON_DISABLED
 
     def trip(self, code: int, register: int = ob.ERR_GENERIC | ob.ERR_PROFILE) -> None:
