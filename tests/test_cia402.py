@@ -298,3 +298,22 @@ def test_cli_run_with_driver_cia402_against_paper_simulation(tmp_path: Path) -> 
                  "--set", "output.figures=false"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["driver"] == "cia402" and summary["completed"]
+
+
+def test_wall_clock_exchange_with_the_drive_on_its_own_thread() -> None:
+    """The real-bus path: python-canopen's notifier receives, read() waits for the TPDOs."""
+    io = create(CFG["robot"], **_cfg(realtime=True, feedback_timeout_s=0.5, heartbeat_timeout_s=2.0)
+                ["driver"]["options"])
+    assert not io.lockstep
+    with io:
+        io.enable()
+        first = io.read()
+        assert first.fault is None and first.fresh.all()
+        start = first.counts.copy()
+        for _ in range(100):
+            fb = io.read()
+            assert fb.fault is None and fb.fresh.all(), fb.fault
+            io.write(np.array([2.0, 1.0]))
+        fb = io.read()
+        assert np.all(fb.counts != start)                # both joints moved under the torque
+        assert io.counters["tpdos"] >= 2 * 100 and io.counters["heartbeats"] > 0

@@ -33,6 +33,7 @@ import time
 
 import can
 import canopen
+from can.broadcastmanager import ThreadBasedCyclicSendTask
 import numpy as np
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
@@ -310,10 +311,10 @@ class Cia402ServoIO(ServoIO):
         if self.lockstep:
             self._send(self._heartbeat)
             self.network.pump()
-        else:
-            self._master_heartbeat = self.network.send_periodic(
-                self._heartbeat.arbitration_id, bytes(self._heartbeat.data),
-                self.options["master_heartbeat_ms"] * 1e-3)
+        else:   # a thread, not the adapter's own cyclic sender (SocketCAN's needs the can-bcm module)
+            self._master_heartbeat = ThreadBasedCyclicSendTask(
+                self.bus, self.network.send_lock, self._heartbeat, self.options["master_heartbeat_ms"] * 1e-3,
+                on_error=lambda exc: True)
 
     # ------------------------------------------------------------------ enable: the state machine, by SDO
 
