@@ -317,3 +317,21 @@ def test_wall_clock_exchange_with_the_drive_on_its_own_thread() -> None:
         fb = io.read()
         assert np.all(fb.counts != start)                # both joints moved under the torque
         assert io.counters["tpdos"] >= 2 * 100 and io.counters["heartbeats"] > 0
+
+
+@pytest.mark.slow
+def test_paper_simulation_all_trials_match_sim_through_the_cli(tmp_path: Path) -> None:
+    """``servostack run configs/paper_simulation.yaml --driver cia402`` against ``--driver sim``:
+    every trial (PD only, then the four learning trials) within the quantisation bound."""
+    bound = quantisation_bound_deg(CFG)
+    summaries = {}
+    for name in ("sim", "cia402"):
+        out = tmp_path / name
+        assert main(["run", str(ROOT / "configs/paper_simulation.yaml"), "--driver", name, "--out", str(out),
+                     "--quiet", "--set", "output.figures=false"]) == 0
+        summaries[name] = json.loads((out / "summary.json").read_text())
+    cia, sim = summaries["cia402"]["trials"], summaries["sim"]["trials"]
+    assert [t["trial"] for t in cia] == [t["trial"] for t in sim] == [0, 1, 2, 3, 4]
+    for a, b in zip(cia, sim):
+        diff = np.abs(np.subtract(a["rms_position_error_deg"], b["rms_position_error_deg"]))
+        assert np.all(diff <= bound), (a["trial"], diff, bound)

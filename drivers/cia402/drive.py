@@ -60,6 +60,9 @@ def default_rated_torque_mNm(robot: dict) -> list[int]:
                                                           robot["volt_limit_V"])]
 
 
+_STATE_BITS = {state: ob.state_bits(state) for state in S}
+
+
 class DriveNode(LocalNode):
     """One axis' CANopen node: python-canopen's LocalNode, whose SDO writes the axis acts on."""
 
@@ -227,7 +230,7 @@ class Axis:
     # ------------------------------------------------------------------ state machine
 
     def statusword(self) -> int:
-        word = ob.state_bits(self.state) | ob.SW_REMOTE
+        word = _STATE_BITS[self.state] | ob.SW_REMOTE
         if self.limited:
             word |= ob.SW_INTERNAL_LIMIT
         if self.master_lost:
@@ -242,6 +245,8 @@ class Axis:
         """A controlword (by SDO at once, by a synchronous RPDO at SYNC): CiA 402 transitions 2-16."""
         previous, self.controlword = self.controlword, cw
         state = self.state
+        if state is S.OPERATION_ENABLED and cw & 0x8F == 0x0F:
+            return                                                            # the cyclic case: stay
         if state is S.FAULT:
             if cw & ob.CW_FAULT_RESET and not previous & ob.CW_FAULT_RESET:
                 self.fault_reset()                                            # 15
