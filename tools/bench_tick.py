@@ -6,6 +6,12 @@ the cost of each stage called on its own in a tight loop.  Timing on shared mach
 read the medians and the ratios, not single numbers.
 
     python tools/bench_tick.py [--ticks 200000] [--repeats 5] [--config configs/paper_simulation.yaml]
+                               [--six-axis configs/puma560.yaml | --six-axis none]
+
+With Pinocchio installed (servostack[urdf]) it also measures the 6-axis URDF robot (the PUMA 560 of
+``configs/puma560.yaml``): its full tick with the plant on the compiled serial-chain kernels
+(parameters read by Pinocchio; target >= 10,000 ticks/s) and with every plant RK4 stage calling
+Pinocchio's ABA from Python (``robot.model.dynamics: pinocchio``), side by side.
 """
 from __future__ import annotations
 
@@ -17,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.sim import SimServoIO
+from drivers.sim import SimServoIO, create
 from stack.config import load_config
 from stack.loop import ControlLoop, record_row, tick_inputs
 from stack.safety import check_state, clip_voltage, limit_outputs
@@ -26,8 +32,12 @@ from stack.trajectory import Trajectory
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _servo(cfg: dict) -> SimServoIO:
+    return create(robot=cfg["robot"], **cfg["driver"]["options"])
+
+
 def full_tick(cfg: dict, ticks: int) -> float:
-    io = SimServoIO(cfg["robot"])
+    io = _servo(cfg)
     loop = ControlLoop(cfg, io)
     loop.start()
     traj = Trajectory(cfg["trajectory"])
@@ -42,7 +52,7 @@ def full_tick(cfg: dict, ticks: int) -> float:
 
 def stages(cfg: dict, calls: int) -> dict[str, float]:
     """µs per call of each stage of the tick, called on its own."""
-    io = SimServoIO(cfg["robot"])
+    io = _servo(cfg)
     loop = ControlLoop(cfg, io)
     loop.start()
     n = loop.n
@@ -87,20 +97,49 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=200_000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--six-axis", default=str(ROOT / "configs" / "puma560.yaml"),
+                    help="6-axis URDF config to measure too ('none' to skip; needs servostack[urdf])")
     args = ap.parse_args()
     cfg = load_config(args.config, args.set)
+    paper = report(cfg, args.ticks, args.repeats, 50_000, "full tick, simulated backend, learning on")
+    if args.six_axis != "none":
+        try:
+            import pinocchio  # noqa: F401
+        except ImportError:
+            print("\n6-axis URDF robot: skipped (Pinocchio not installed: pip install 'servostack[urdf]')")
+            return
+        six = load_config(args.six_axis, args.set)
+        ticks = max(2000, args.ticks // 10)
+        rate = report(six, ticks, args.repeats, 10_000,
+                      f"\n{six['robot']['name']} ({six['robot']['joints']} joints, URDF), full tick, plant on the "
+                      f"compiled chain kernels ({six['driver']['options'].get('substeps', 4)} RK4 substeps), "
+                      "learning on")
+        print(f"ratio to the first config's tick in this run: {rate / paper:.3f} (a loaded machine slows both)")
+        pin_cfg = load_config(args.six_axis, args.set + ["robot.model.dynamics=pinocchio"])
+        report(pin_cfg, max(500, ticks // 20), 1, None,
+               f"\n{six['robot']['name']}, full tick, every plant RK4 stage and the nominal model "
+               "calling Pinocchio (ABA, CRBA) from Python", stages_too=False)
+
+
+def report(cfg: dict, ticks: int, repeats: int, target: float | None, title: str,
+           stages_too: bool = True) -> float:
+    """Print the median full-tick rate (and the per-stage costs); returns the median."""
     full_tick(cfg, 2000)                                   # compile / warm up
-    rates = [full_tick(cfg, args.ticks) for _ in range(args.repeats)]
+    rates = [full_tick(cfg, ticks) for _ in range(repeats)]
     med = statistics.median(rates)
-    print(f"full tick, simulated backend, learning on: median {med:,.0f} ticks/s "
-          f"(min {min(rates):,.0f}, max {max(rates):,.0f}; {args.repeats} x {args.ticks:,} ticks) "
+    print(f"{title}: median {med:,.0f} ticks/s "
+          f"(min {min(rates):,.0f}, max {max(rates):,.0f}; {repeats} x {ticks:,} ticks) "
           f"= {med * cfg['robot']['period_s']:.1f}x real time; {1e6 / med:.2f} us/tick")
-    print(f"target >= 50,000 ticks/s: {'met' if med >= 50_000 else 'NOT met'}")
-    st = stages(cfg, 50_000)
+    if target is not None:
+        print(f"target >= {target:,.0f} ticks/s: {'met' if med >= target else 'NOT met'}")
+    if not stages_too:
+        return med
+    st = stages(cfg, max(2000, ticks // 4))
     total = sum(st.values())
-    print(f"\nper-stage cost, each called alone (sum {total:.2f} us; the loop's Python glue is the rest):")
+    print(f"per-stage cost, each called alone (sum {total:.2f} us; the loop's Python glue is the rest):")
     for name, us in st.items():
         print(f"  {name:32s} {us:6.2f} us  {100 * us / total:5.1f} %")
+    return med
 
 
 if __name__ == "__main__":

@@ -140,9 +140,11 @@ def pack_actuators(model: RobotModel, deadband: dict) -> np.ndarray:
 
 @njit
 def _chain_derivatives(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
-                       inertia: np.ndarray, armature: np.ndarray, gravity: np.ndarray, pa: np.ndarray,
-                       v: np.ndarray, x: np.ndarray, scratch: np.ndarray, M: np.ndarray, L: np.ndarray,
-                       h: np.ndarray, tau: np.ndarray, dx: np.ndarray) -> None:
+                       mass: np.ndarray, hvec: np.ndarray, ibar: np.ndarray, armature: np.ndarray,
+                       gravity: np.ndarray, pa: np.ndarray, v: np.ndarray, x: np.ndarray, tau: np.ndarray,
+                       E: np.ndarray, r: np.ndarray, vel: np.ndarray, acc: np.ndarray, f: np.ndarray,
+                       cm: np.ndarray, ch: np.ndarray, cI: np.ndarray, F: np.ndarray, M: np.ndarray,
+                       L: np.ndarray, h: np.ndarray, dx: np.ndarray) -> None:
     n = v.shape[0]
     for j in range(n):
         w = x[n + j]
@@ -153,35 +155,41 @@ def _chain_derivatives(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prism
         tau[j] = t - pa[A_BV, j] * w - pa[A_K, j] * fric
         dx[2 * n + j] = (target - x[2 * n + j]) / te if te > 0.0 else 0.0
         dx[j] = w
-    chain_forward_dynamics(rot, pos, axis, prismatic, inertia, armature, gravity, x[0:n], x[n:2 * n],
-                           tau, scratch, M, L, h, dx[n:2 * n])
+    chain_forward_dynamics(rot, pos, axis, prismatic, mass, hvec, ibar, armature, gravity, x[0:n],
+                           x[n:2 * n], tau, E, r, vel, acc, f, cm, ch, cI, F, M, L, h, dx[n:2 * n])
 
 
 @njit
 def step_chain(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
-               inertia: np.ndarray, armature: np.ndarray, gravity: np.ndarray, pa: np.ndarray,
-               u: np.ndarray, x: np.ndarray, period: float, substeps: int, work: np.ndarray,
-               scratch: np.ndarray, M: np.ndarray, L: np.ndarray) -> None:
+               mass: np.ndarray, hvec: np.ndarray, ibar: np.ndarray, armature: np.ndarray,
+               gravity: np.ndarray, pa: np.ndarray, u: np.ndarray, x: np.ndarray, period: float,
+               substeps: int, work: np.ndarray, E: np.ndarray, r: np.ndarray, vel: np.ndarray,
+               acc: np.ndarray, f: np.ndarray, cm: np.ndarray, ch: np.ndarray, cI: np.ndarray,
+               F: np.ndarray, M: np.ndarray, L: np.ndarray, h: np.ndarray) -> None:
     """``step_plant`` for a serial chain of n joints (``stack.robot.chain``): the voltage model of
-    eqs. (1)-(3) per joint, RK4 sub-steps.  ``work`` is (8, 3n) scratch."""
+    eqs. (1)-(3) per joint, RK4 sub-steps.  ``work`` is (7, 3n) scratch; the rest is the chain's."""
     n = u.shape[0]
     m = 3 * n
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
-    v, h, tau = work[5, 0:n], work[6, 0:n], work[7, 0:n]
+    v, tau = work[5, 0:n], work[6, 0:n]
     for j in range(n):
         v[j] = dead_band(u[j], pa[A_BR, j], pa[A_BL, j], pa[A_MR, j], pa[A_ML, j])
     dt = period / substeps
     for _ in range(substeps):
-        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, x, scratch, M, L, h, tau, k1)
+        _chain_derivatives(rot, pos, axis, prismatic, mass, hvec, ibar, armature, gravity, pa, v, x, tau,
+                           E, r, vel, acc, f, cm, ch, cI, F, M, L, h, k1)
         for i in range(m):
             xt[i] = x[i] + 0.5 * dt * k1[i]
-        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k2)
+        _chain_derivatives(rot, pos, axis, prismatic, mass, hvec, ibar, armature, gravity, pa, v, xt, tau,
+                           E, r, vel, acc, f, cm, ch, cI, F, M, L, h, k2)
         for i in range(m):
             xt[i] = x[i] + 0.5 * dt * k2[i]
-        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k3)
+        _chain_derivatives(rot, pos, axis, prismatic, mass, hvec, ibar, armature, gravity, pa, v, xt, tau,
+                           E, r, vel, acc, f, cm, ch, cI, F, M, L, h, k3)
         for i in range(m):
             xt[i] = x[i] + dt * k3[i]
-        _chain_derivatives(rot, pos, axis, prismatic, inertia, armature, gravity, pa, v, xt, scratch, M, L, h, tau, k4)
+        _chain_derivatives(rot, pos, axis, prismatic, mass, hvec, ibar, armature, gravity, pa, v, xt, tau,
+                           E, r, vel, acc, f, cm, ch, cI, F, M, L, h, k4)
         for i in range(m):
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     for j in range(n):
@@ -195,16 +203,13 @@ class ChainStepper:
     def __init__(self, model: RobotModel, deadband: dict) -> None:
         c = model.chain
         n = model.joints
-        self.args = (c.rot, c.pos, c.axis, c.prismatic, c.inertia, c.armature, c.gravity,
-                     pack_actuators(model, deadband))
-        self.work = np.zeros((8, 3 * n))
-        self.scratch = np.zeros((n, 6, 6))
-        self.M = np.zeros((n, n))
-        self.L = np.zeros((n, n))
-        step_chain(*self.args, np.zeros(n), np.zeros(3 * n), 0.001, 1, self.work, self.scratch, self.M, self.L)
+        self.args = (*c.model_args(), c.gravity, pack_actuators(model, deadband))
+        self.work = np.zeros((7, 3 * n))
+        self.scratch = c.fd_scratch()
+        step_chain(*self.args, np.zeros(n), np.zeros(3 * n), 0.001, 1, self.work, *self.scratch)
 
     def step(self, u: np.ndarray, x: np.ndarray, period: float, substeps: int) -> None:
-        step_chain(*self.args, u, x, period, substeps, self.work, self.scratch, self.M, self.L)
+        step_chain(*self.args, u, x, period, substeps, self.work, *self.scratch)
 
 
 @njit

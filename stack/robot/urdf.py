@@ -26,7 +26,7 @@ import numpy as np
 
 from stack.errors import ConfigError
 from stack.robot.base import Actuators, RobotModel
-from stack.robot.chain import ChainParams, spatial_inertia
+from stack.robot.chain import ChainParams
 
 KEY = "robot.model.urdf"
 
@@ -109,7 +109,7 @@ def chain_from_pinocchio(model) -> ChainParams:
     n = model.nv
     rot, pos, axis = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     prismatic = np.zeros(n, dtype=bool)
-    inertia = np.zeros((n, 6, 6))
+    mass, com, inertia = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 3))
     for i in range(1, model.njoints):
         joint = model.joints[i]
         kind = joint.shortname().replace("JointModel", "")
@@ -121,8 +121,9 @@ def chain_from_pinocchio(model) -> ChainParams:
             axis[i - 1] = np.asarray(joint.extract().axis, dtype=np.float64)
         prismatic[i - 1] = kind.startswith("P")
         body = model.inertias[i]
-        inertia[i - 1] = spatial_inertia(body.mass, np.asarray(body.lever), np.asarray(body.inertia))
-    return ChainParams(rot, pos, axis, prismatic, inertia, np.asarray(model.armature, dtype=np.float64).copy(),
+        mass[i - 1], com[i - 1], inertia[i - 1] = body.mass, body.lever, body.inertia
+    return ChainParams(rot, pos, axis, prismatic, mass, com, inertia,
+                       np.asarray(model.armature, dtype=np.float64).copy(),
                        np.asarray(model.gravity.linear, dtype=np.float64).copy())
 
 
@@ -139,6 +140,7 @@ class UrdfRobot(RobotModel):
         self._data = self.pin_model.createData()
         #: the compiled serial-chain parameters; None runs every call through Pinocchio
         self.chain: ChainParams | None = chain_from_pinocchio(self.pin_model) if dynamics == "compiled" else None
+        self._k = np.ascontiguousarray(actuators.joint_torque_per_volt)
 
     @classmethod
     def from_config(cls, robot: dict) -> "UrdfRobot":
@@ -163,6 +165,13 @@ class UrdfRobot(RobotModel):
             self.chain.inverse_dynamics(q, qd, qdd, out)
         else:
             out[:] = self._pin.rnea(self.pin_model, self._data, q, qd, qdd)
+
+    def inverse_inertia(self, q: np.ndarray, coupled: bool = True, out: np.ndarray | None = None) -> np.ndarray:
+        if self.chain is None:
+            return super().inverse_inertia(q, coupled, out)
+        out = np.zeros((self.joints, self.joints)) if out is None else out
+        self.chain.inverse_inertia(q, self._k, coupled, out)
+        return out
 
     def _forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, out: np.ndarray) -> None:
         if self.chain is not None:
