@@ -39,7 +39,6 @@ import numpy as np
 
 from stack.errors import ConfigError, FaultStop
 from stack.loop import ControlLoop
-from stack.model import inertia_matrix
 from stack.servoio import ServoIO
 from stack.velocity import LeastSquaresFit
 
@@ -74,8 +73,7 @@ class _Bench:
         self.limit = loop.safety.volt_limit
         # break-away detection uses a slower least-squares fit
         self.estimator = LeastSquaresFit(self.n, self.period, max(2, round(MOTION_WINDOW_S / self.period)))
-        dyn = cfg["robot"]["dynamics"]
-        self.dynamics = (dyn["a1_kgm2"], dyn["a2_kgm2"], dyn["a3_kgm2"])
+        self.model = loop.robot_model                  # M(θ) for the coupling of the held joints
         self.theta = np.zeros(self.n)
         self.velocity = self.estimator.velocity        # detection estimate (slow, smooth), in place
         self.pd_velocity = self.pd_estimator.velocity  # PD estimate (the configured estimator), in place
@@ -119,10 +117,10 @@ class _Bench:
         self.estimator.update(self.theta, dt)          # updates self.velocity in place
         self.pd_estimator.update(self.theta, dt)       # updates self.pd_velocity in place
 
-    def coupling(self, joint: int) -> float:
-        """M_jk / M_jj of the nominal two-link model at the present angles (k the other joint)."""
-        m11, m12, m22 = inertia_matrix(self.theta[1], *self.dynamics)
-        return m12 / m11 if joint == 0 else m12 / m22
+    def coupling(self, joint: int) -> np.ndarray:
+        """M_jk / M_jj (k = 0..n-1; 1 at k = j) of the robot model at the present angles."""
+        m = self.model.mass_matrix(self.theta)
+        return m[joint] / m[joint, joint]
 
     def pd(self, j: int, target: float, target_vel: float) -> float:
         return self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
@@ -209,12 +207,14 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
     t = np.asarray(times)
     q = np.asarray(angles)
     acc, vel = _acceleration(t, q[:, joint])
-    if bench.n == 2:
-        # the held joint is not rigid: add its acceleration through the inertia coupling, so that
-        # acc = (M θ̈)_j / M_jj, which is what the joint's voltage and friction act on (eq. (1))
-        other = 1 - joint
-        acc_other, _ = _acceleration(t, q[:, other])
-        acc += bench.coupling(joint) * acc_other
+    if bench.n > 1:
+        # the held joints are not rigid: add their accelerations through the inertia coupling, so
+        # that acc = (M θ̈)_j / M_jj, which is what the joint's voltage and friction act on (eq. (1))
+        coupling = bench.coupling(joint)
+        for other in range(bench.n):
+            if other != joint:
+                acc_other, _ = _acceleration(t, q[:, other])
+                acc += coupling[other] * acc_other
     bench.move(joint, home, settle_s=0.2)
     if direction * vel <= 0.0:       # stopped or reversed inside the window: not a valid point
         return math.nan

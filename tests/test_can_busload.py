@@ -40,3 +40,14 @@ def test_warning_above_seventy_percent() -> None:
     slow = cyclic_load(2, 0.001, 500_000)
     assert slow.load_pct > WARNING_PCT and slow.warning and "WARNING" in slow.describe()
     assert not cyclic_load(2, 0.001, 1_000_000).warning
+
+
+def test_more_joints_than_the_bus_carries_is_a_config_error() -> None:
+    """Six joints at 1 kHz do not fit classic CAN at 1 Mbit/s (worst-case stuffing); two do."""
+    from drivers.can.busload import require_capacity
+    from stack.errors import ConfigError
+
+    require_capacity(cyclic_load(2, 0.001, 1_000_000))
+    with pytest.raises(ConfigError, match=r"^driver.options.bitrate: 6 joints every 1 ms need 1\d\d % .*at most 4 joints fit"):
+        require_capacity(cyclic_load(6, 0.001, 1_000_000))
+    require_capacity(cyclic_load(6, 0.002, 1_000_000))

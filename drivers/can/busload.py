@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from drivers.can.protocol import DLC, Command
+from stack.errors import ConfigError
 
 WARNING_PCT = 70.0
 HEARTBEAT_HZ = 10.0
@@ -58,3 +59,15 @@ def cyclic_load(joints: int, period_s: float, bitrate: int) -> BusLoad:
         frame_bits(DLC[Command.COMMAND]) + frame_bits(DLC[Command.FEEDBACK]))
     bits_per_s = per_tick / period_s + joints * HEARTBEAT_HZ * frame_bits(DLC[Command.HEARTBEAT])
     return BusLoad(joints, period_s, bitrate, per_tick, bits_per_s, 100.0 * bits_per_s / bitrate)
+
+
+def require_capacity(load: BusLoad, key: str = "driver.options.bitrate") -> None:
+    """Refuse (ConfigError, exit 2) a set-up whose cyclic traffic does not fit the bus at all."""
+    if load.load_pct > 100.0:
+        fits = 0
+        while cyclic_load(fits + 1, load.period_s, load.bitrate).load_pct <= 100.0:
+            fits += 1
+        raise ConfigError(f"{load.joints} joints every {load.period_s * 1e3:g} ms need {load.load_pct:.0f} % of "
+                          f"{load.bitrate / 1e6:g} Mbit/s ({load.bits_per_tick} bit-times per tick, worst-case "
+                          f"stuffing); at most {fits} joints fit: raise robot.period_s or the bit rate, or "
+                          "split the joints over several buses", key)

@@ -26,7 +26,7 @@ import numpy as np
 
 from drivers.can import codec
 from drivers.can.bus import Frame, open_bus
-from drivers.can.busload import cyclic_load
+from drivers.can.busload import cyclic_load, require_capacity
 from drivers.can.log import CanLog
 from drivers.can.protocol import (DLC, SYNC_ID, TICK_MODULUS, STATUS_FAULT, STATUS_STATE_MASK, Command,
                                   DriveState, arbitration_id, fault_code_from_drive)
@@ -50,6 +50,7 @@ class CanServoIO(ServoIO):
         self.node_ids: list[int] = list(options["node_ids"])
         self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
         self.load = cyclic_load(n, self.spec.period_s, options["bitrate"])
+        require_capacity(self.load)
         self.bus: can.BusABC | None = None
         self.drive: SimulatedDrive | None = None
         self._drive_thread: DriveThread | None = None
