@@ -335,3 +335,20 @@ def test_paper_simulation_all_trials_match_sim_through_the_cli(tmp_path: Path) -
     for a, b in zip(cia, sim):
         diff = np.abs(np.subtract(a["rms_position_error_deg"], b["rms_position_error_deg"]))
         assert np.all(diff <= bound), (a["trial"], diff, bound)
+
+
+def test_a_fault_without_emcy_is_mapped_from_the_error_code_0x603f() -> None:
+    io = create(CFG["robot"], **_cfg()["driver"]["options"])
+    with io:
+        io.enable()
+        io.read()
+        axis = io.drive.axes[0]
+        axis.state, axis.error_code = ob.State.FAULT, ob.EMCY_FOLLOWING_ERROR   # the EMCY was lost
+        io.write(np.zeros(2))
+        fault = io.read().fault
+        assert fault.code is FaultCode.FOLLOWING_ERROR and fault.joint == 0
+        assert "error code 0x603F = 0x8611 (no EMCY)" in fault.detail
+
+
+def test_drive_command_names_an_unknown_protocol() -> None:
+    assert main(["drive", str(ROOT / "configs/cia402_virtual.yaml"), "--protocol", "profibus"]) == 2

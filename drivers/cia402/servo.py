@@ -417,6 +417,8 @@ class Cia402ServoIO(ServoIO):
         for joint in range(len(self.nodes)):
             fresh[joint] = self._got_tick[joint] == tick
             counts[joint] = self.position[joint] & mask
+            if not fresh[joint] and self._cyclic:
+                self.counters["tpdos_missed"] += 1
         fb.fault = self._check() if self._cyclic else None
         return fb
 
@@ -438,6 +440,8 @@ class Cia402ServoIO(ServoIO):
                 fault = Fault(ob.fault_code_from_emcy(emcy.code), joint,
                               f"EMCY 0x{emcy.code:04X} ({emcy.get_desc() or 'no description'}), error register "
                               f"0x{emcy.register:02X}, from node {node.id}; statusword 0x{word:04X}")
+            elif self._fresh[joint] and state in (S.FAULT, S.FAULT_REACTION_ACTIVE):
+                fault = self._fault_without_emcy(joint, node, word)
             elif self._fresh[joint] and state is not S.OPERATION_ENABLED:
                 code = FaultCode.ESTOP if state is S.QUICK_STOP_ACTIVE else FaultCode.DRIVE_INTERNAL
                 fault = Fault(code, joint, f"node {node.id} left OPERATION ENABLED: statusword 0x{word:04X} "
@@ -456,6 +460,16 @@ class Cia402ServoIO(ServoIO):
                 self._drive_fault = fault
                 return fault
         return None
+
+    def _fault_without_emcy(self, joint: int, node: canopen.RemoteNode, word: int) -> Fault:
+        """The statusword shows FAULT but no EMCY came: the error code 0x603F, read once by SDO."""
+        try:
+            code = node.sdo[ob.ERROR_CODE].raw
+        except Exception as exc:  # noqa: BLE001 - the drive may not answer: report what we know
+            return Fault(FaultCode.DRIVE_INTERNAL, joint, f"node {node.id} in FAULT: statusword 0x{word:04X}, "
+                                                          f"error code 0x603F unreadable ({exc})")
+        return Fault(ob.fault_code_from_emcy(code), joint,
+                     f"node {node.id} in FAULT: statusword 0x{word:04X}, error code 0x603F = 0x{code:04X} (no EMCY)")
 
     # ------------------------------------------------------------------ callbacks (notifier thread or pump)
 

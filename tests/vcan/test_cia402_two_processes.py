@@ -62,13 +62,12 @@ def enabled_tpdo(m: can.Message) -> bool:
 
 
 def bound_deg(cfg: dict) -> list[float]:
-    """(Δ_dac + Δ_pm) / (2 kp) per joint, as derived in tests/test_cia402.py."""
+    """(Δ_dac + Δ_pm) / (2 kp) per joint, as derived in tests/test_cia402.py: the emulated motors'
+    rated torque is K · volt_limit / 2, so one per mille of it is volt_limit / 2000 volts."""
     robot = cfg["robot"]
     lo, hi = robot["dac"]["range_V"]
     lsb = (hi - lo) / 2 ** robot["dac"]["bits"]
-    step = [k * v / 2 / 1000 / k for k, v in zip(robot["actuator"]["torque_per_volt_Nm_per_V"],
-                                                  robot["volt_limit_V"])]  # rated K·V/2, one ‰, in volts
-    return [(lsb + s) / 2 / kp for s, kp in zip(step, cfg["controller"]["pid"]["kp"])]
+    return [(lsb + v / 2000) / 2 / kp for v, kp in zip(robot["volt_limit_V"], cfg["controller"]["pid"]["kp"])]
 
 
 @pytest.fixture(scope="module")
