@@ -6,6 +6,7 @@ are registered exactly the way a third-party package registers its own.
 """
 from __future__ import annotations
 
+import logging
 from importlib import metadata
 from typing import Any, Callable
 
@@ -13,6 +14,7 @@ from stack.errors import ConfigError, DriveError
 from stack.servoio import ServoIO
 
 GROUP = "servostack.drivers"
+log = logging.getLogger(__name__)
 
 
 def available() -> dict[str, metadata.EntryPoint]:
@@ -36,6 +38,7 @@ def load_factory(name: str) -> Callable[..., ServoIO]:
 def create_driver(name: str, robot: dict, options: dict[str, Any]) -> ServoIO:
     """Build the named driver for ``robot`` with its ``driver.options``."""
     factory = load_factory(name)
+    log.info("driver %s: %s(%s)", name, getattr(factory, "__qualname__", factory), ", ".join(sorted(options)))
     try:
         io = factory(robot=robot, **options)
     except (ConfigError, DriveError):

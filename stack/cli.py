@@ -1,4 +1,6 @@
-"""The ``servostack`` command line: ``run``, ``check``, ``drive`` and ``identify``.
+"""The ``servostack`` command line: ``run``, ``check``, ``drive`` and ``identify``; ``configs``,
+``drivers``, ``plot`` and the global flags come from ``stack.cli_tools``.  Bare ``servostack``
+prints the help and exits 0.
 
 Exit status: 0 done; 1 the run stopped on a fault (safe stop done, results written); 2 bad input
 (config or command line: one clear line, no traceback); 3 drive or bus unavailable; 130 / 143
@@ -31,7 +33,7 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="servostack", description="PD/PID + neural-network trajectory control (Jiang 2010) "
                                                 "on simulated and real servo drives.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)     # bare `servostack`: help, exit 0
 
     run = sub.add_parser("run", help="run trial 0 (PD only) and learning trials 1..N")
     run.add_argument("config")
@@ -74,6 +76,8 @@ def _parser() -> argparse.ArgumentParser:
     fr.add_argument("--out", metavar="FILE.json", help="write the fit as JSON")
     fr.add_argument("--speeds", type=_floats, metavar="RAD_S,...", default=None)
     fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
+    from stack.cli_tools import install
+    COMMANDS.update(install(p, sub))     # --version, -v, --log-level, --json; configs, drivers, plot
     return p
 
 
@@ -120,8 +124,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.can_log:
         cfg["driver"]["options"]["log_file"] = args.can_log
     out = Path(args.out) if args.out else Path("results") / cfg["name"]
-    progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    from stack.cli_tools import emit_json, want_json
+    from stack.progress import TrialProgress
+    progress = None if args.quiet else TrialProgress()
     runner = build_runner(cfg, realtime=args.realtime, weights=args.weights, progress=progress)
+    if progress is not None:
+        runner.on_trial = progress.on_trial
     received: list[int] = []
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -142,8 +150,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-    print(_table(summary))
-    print(f"results written to {out}/")
+        if progress is not None:
+            progress.close()
+    from stack.progress import realtime_text
+    text = "\n".join(x for x in (_table(summary), realtime_text(summary), f"results written to {out}/") if x)
+    if want_json(args):
+        print(text, file=sys.stderr)
+        from stack.results import _clean
+        emit_json(_clean(summary))
+    else:
+        print(text)
     if received:
         return SIGNAL_EXIT.get(signal.Signals(received[0]), 130)
     if summary["faults"]:
@@ -156,7 +172,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     import yaml
     cfg = _load(args)
     cfg.pop("_source", None)
-    print(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True), end="")
+    from stack.cli_tools import emit_json, want_json
+    if want_json(args):
+        emit_json(cfg)
+    else:
+        print(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True), end="")
     print(f"# {args.config}: valid", file=sys.stderr)
     return EXIT_OK
 
@@ -210,7 +230,13 @@ COMMANDS = {"run": cmd_run, "check": cmd_check, "drive": cmd_drive, "identify": 
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        args = _parser().parse_args(argv)
+        parser = _parser()
+        args = parser.parse_args(argv)
+        from stack.cli_tools import setup_logging
+        setup_logging(args)
+        if args.command is None:
+            parser.print_help()
+            return EXIT_OK
         return COMMANDS[args.command](args)
     except ServostackError as exc:
         print(f"servostack: error: {exc}", file=sys.stderr)

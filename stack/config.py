@@ -12,6 +12,7 @@ import copy
 import difflib
 import hashlib
 import json
+import logging
 import math
 import os
 from pathlib import Path
@@ -22,6 +23,7 @@ import yaml
 from stack.errors import ConfigError
 
 _MISSING = object()
+log = logging.getLogger(__name__)
 
 
 def _show(value: Any) -> str:
@@ -254,12 +256,17 @@ def _resolve_paths(data: dict, folder: Path) -> None:
 
 
 def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = "config") -> dict:
-    """Read a YAML config and everything it ``extends``, merged, not yet validated."""
-    path = Path(path).resolve()
+    """Read a YAML config and everything it ``extends``, merged, not yet validated.
+
+    ``path`` (and every ``extends:`` entry, relative to the file that names it) may also be the
+    name of a shipped config (``paper_simulation``: ``stack.catalog``)."""
+    from stack.catalog import lookup, resolve
+    path = resolve(path, _key).resolve()
     if path in _seen:
         raise ConfigError(f"circular extends: {' -> '.join(p.name for p in _seen + (path,))}", "extends")
     data = _read_yaml(path, _key)
     _resolve_paths(data, path.parent)
+    log.debug("config file %s", path)
     parents = data.pop("extends", [])
     if isinstance(parents, str):
         parents = [parents]
@@ -267,7 +274,9 @@ def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = 
         raise ConfigError(f"expected a file name or a list of them, got {_show(parents)}", "extends")
     merged: dict = {}
     for parent in parents:
-        merged = merge(merged, load_raw(path.parent / parent, _seen + (path,), "extends"))
+        local = path.parent / parent
+        shipped = None if local.exists() else lookup(parent)
+        merged = merge(merged, load_raw(shipped or local, _seen + (path,), "extends"))
     return merge(merged, data)
 
 

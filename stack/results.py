@@ -7,7 +7,9 @@ Layout of ``--out DIR``:
 * ``weights.json`` - the trained network (``stack.weights``), written only by a run that ended
   without a fault, so a failed run never replaces the last good weights (another learning
   controller writes its learned state to ``controller_state.json``);
-* ``fig7_positions.png`` ... ``fig10_inputs_joint2.png`` - when matplotlib is installed.
+* ``fig7_positions.png`` ... ``fig10_inputs_joint2.png`` (one inputs figure per joint),
+  ``errors.png``, ``learning_curves.png`` - when matplotlib is installed (``stack.figures``; else
+  a warning says how to get them; ``servostack plot DIR`` draws them later from the files).
 """
 from __future__ import annotations
 
@@ -62,7 +64,7 @@ def write_results(out: Path, runner, summary: dict) -> None:
         summary["weights"] = ctl.state_file
     if cfg["output"]["figures"] and runner.trials:
         from stack.figures import write_figures
-        summary["figures"] = write_figures(out, runner.trials, n)
+        summary["figures"] = write_figures(out, runner.trials, n, summary=summary)
     write_json_atomic(out / "summary.json", _clean(summary), indent=1, allow_nan=False, default=str)
 
 

@@ -10,6 +10,7 @@ steady state.  Weights are carried from one trial to the next (the paper's "firs
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from pathlib import Path
 from typing import Callable
@@ -21,11 +22,13 @@ from stack.errors import ConfigError
 from stack.loop import ControlLoop, SegmentResult
 from stack.metrics import flattening_trial, trial_metrics
 from stack.pacing import DeadlinePacer
+from stack.progress import trial_text
 from stack.errors import BusError
 from stack.servoio import Fault, FaultCode, ServoIO
 from stack.trajectory import Trajectory
 
 Progress = Callable[[str], None]
+log = logging.getLogger(__name__)
 
 
 def lead_in(traj: Trajectory, theta0: np.ndarray, ticks: int, period_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -70,6 +73,7 @@ class TrialRunner:
         self.trials_learned = 0
         self.lead_in_pacing: dict | None = None
         self.pacer: DeadlinePacer | None = None
+        self.on_trial: Callable[[int, int, dict], None] | None = None   # after each trial: (k, N, summary)
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
         """The run's one pacer (real time only), sized for the whole run on first use."""
@@ -112,11 +116,12 @@ class TrialRunner:
                 self.trials_learned += 1
             rec = self._summarise(trial, learning, seg)
             self.trials.append(rec)
-            s = rec.summary
-            self.progress(f"trial {trial} ({'learning' if learning else 'PD only'}): "
-                          f"rms error {', '.join(f'{v:.4f}' for v in s['rms_position_error_deg'])} deg, "
-                          f"nn share {', '.join(f'{v:.2f}' for v in s['nn_effort_share'])}"
-                          + (f"  FAULT {seg.fault}" if seg.fault else ""))
+            log.info("trial %d done: %d ticks in %.3f s wall, rms error %s deg", trial, seg.ticks, seg.wall_s,
+                     rec.summary["rms_position_error_deg"])
+            if self.on_trial is not None:      # k/N, ETA (stack.progress)
+                self.on_trial(trial + 1, learning_trials + 1, rec.summary)
+            else:
+                self.progress(trial_text(rec.summary))
             if seg.fault is not None:
                 self.faults.append(seg.fault)
                 break
@@ -171,6 +176,8 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
     from stack import results
 
     count = runner.cfg["trials"]["count"] if trials is None else trials
+    log.info("run %s: %d learning trials after trial 0, driver %s, %s", runner.cfg["name"], count,
+             runner.cfg["driver"]["name"], "real time" if runner.realtime else "simulated time")
     io = runner.io
     wall0 = time.perf_counter()
     try:
@@ -188,6 +195,7 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
         summary["run_wall_s"] = time.perf_counter() - wall0
         if out_dir is not None:
             results.write_results(Path(out_dir), runner, summary)
+            log.info("results written to %s", out_dir)
     return summary
 
 

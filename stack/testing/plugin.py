@@ -3,7 +3,9 @@
 Adapter authors get these fixtures in their own test suites just by installing servostack:
 
 * ``servostack_config`` - a loader: ``servostack_config(path=None, *overrides)`` returns a validated
-  config (default: the paper simulation);
+  config; ``path`` is a file or a shipped config's name (default: ``$SERVOSTACK_CONFIG``, else
+  ``paper_simulation``); each override is a ``"dotted.key=VALUE"`` string (VALUE read as YAML,
+  as ``--set`` on the command line), e.g. ``servostack_config(None, "trials.count=1")``;
 * ``sim_servo`` - a :class:`drivers.sim.SimServoIO` for the default robot (disabled and closed after);
 * ``can_servo`` - a factory ``can_servo(**options)`` for a :class:`drivers.can.CanServoIO` talking to a
   simulated drive on python-can's ``virtual`` bus (a fresh channel per call, so tests never share a
@@ -31,13 +33,14 @@ from stack.config import load_config
 from stack.errors import ServostackError
 from stack.servoio import ServoIO
 
-_DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "paper_simulation.yaml"
 _channels = itertools.count()
 
 
 def default_config_path() -> Path:
-    """The paper-simulation config of a source checkout (or ``SERVOSTACK_CONFIG``)."""
-    return Path(os.environ.get("SERVOSTACK_CONFIG", _DEFAULT_CONFIG))
+    """``$SERVOSTACK_CONFIG`` (a path or a shipped config's name), else the shipped paper simulation
+    (package data: works from a wheel as from a checkout)."""
+    from stack.catalog import resolve
+    return resolve(os.environ.get("SERVOSTACK_CONFIG", "paper_simulation"), "SERVOSTACK_CONFIG")
 
 
 def _release(opened: list[ServoIO]) -> None:
