@@ -76,7 +76,7 @@ class TrialProgress:
             self._bar.update(done - self._bar.n)
             return
         eta = "" if done >= total else f", ETA {_fmt_s(self.eta_s(done, total))}"
-        print(f"[{done}/{total}] {text}{eta}", file=self.stream, flush=True)
+        print(f"{text}  [{done}/{total}{eta}]", file=self.stream, flush=True)
 
     def close(self) -> None:
         if self._bar is not None:

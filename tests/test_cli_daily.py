@@ -99,8 +99,8 @@ def test_logging_levels(capsys, tmp_path):
 def test_progress_lines_have_k_of_n_and_eta_when_not_a_tty(capsys, tmp_path):
     assert main(["run", "paper_simulation", "--trials", "2", "--out", str(tmp_path), *FAST]) == 0
     err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.startswith("[")]
-    assert [ln.split("]")[0] for ln in lines] == ["[1/3", "[2/3", "[3/3"]
+    lines = [ln for ln in err.splitlines() if ln.startswith("trial ")]
+    assert [ln.rsplit("[", 1)[1].split(",")[0].rstrip("]") for ln in lines] == ["1/3", "2/3", "3/3"]
     assert "ETA" in lines[0] and "ETA" not in lines[-1] and "rms error" in lines[0]
     assert "\r" not in err                                   # no bar drawing in a pipe
 
