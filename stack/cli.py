@@ -46,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--can-log", metavar="FILE", help="log the CAN traffic (.log, .asc, .blf by suffix)")
     run.add_argument("--weights", metavar="FILE", help="resume learning from a weights file")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--live", nargs="?", const="127.0.0.1:0", metavar="HOST:PORT",
+                     help="serve a live view of the loop on HOST:PORT (default 127.0.0.1, any free port)")
 
     check = sub.add_parser("check", help="validate a config and print it resolved")
     check.add_argument("config")
@@ -130,6 +132,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     runner = build_runner(cfg, realtime=args.realtime, weights=args.weights, progress=progress)
     if progress is not None:
         runner.on_trial = progress.on_trial
+    live = None
+    if args.live:                     # the view in its own process, fed by a shared-memory ring
+        from stack.live import attach
+        live = attach(runner, args.live, lambda m: print(m, file=sys.stderr, flush=True))
     received: list[int] = []
 
     def on_signal(signum: int, _frame: object) -> None:
@@ -152,6 +158,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             signal.signal(s, h)
         if progress is not None:
             progress.close()
+        if live is not None:
+            live.close()
     from stack.progress import realtime_text
     text = "\n".join(x for x in (_table(summary), realtime_text(summary), f"results written to {out}/") if x)
     if want_json(args):

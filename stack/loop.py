@@ -16,6 +16,7 @@ import dataclasses
 import gc
 import math
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -121,6 +122,9 @@ class ControlLoop:
         self.enabled = False
         self.learning_frozen = False
         self.stop_requested: Fault | None = None
+        # an observer of every recorded row, ``tap(rec, k)`` (the live view's ring: stack.live);
+        # called after the write, so the command has gone out before it runs
+        self.tap: Callable[[np.ndarray, int], None] | None = None
         self.estop_latched = False
         self.faults: list[Fault] = []
         self._last_time = 0.0
@@ -244,6 +248,7 @@ class ControlLoop:
         limits, where, budget, volt_limit = sup.limits, sup.where, sup.nn_budget, sup.volt_limit
         period = self.period_s
         last_t = self._last_time
+        tap = self.tap
         fault: Fault | None = None
         k = 0
         gc_was_enabled = gc.isenabled()
@@ -294,6 +299,8 @@ class ControlLoop:
                 clip_voltage(u, volt_limit)                                   # limit
                 write(u)                                                      # write
                 record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
+                if tap is not None:
+                    tap(rec, k)
             else:
                 k = ticks
         except Exception as exc:  # a driver (or anything in the tick) raised: safe stop, reported
