@@ -268,6 +268,8 @@ class ServoIO(abc.ABC):
     def read(self) -> Feedback:
         buf = self._buffers()
         fb = self._read()
+        if fb.fault is not None and fb.fault is buf.reported:
+            fb.fault = None    # the driver's reused Feedback still holds what we reported last time
         fresh = fb.fresh
         if fresh is None or fresh is buf.all_fresh or fresh is buf.none_fresh:
             fresh = buf.all_fresh          # the driver did not say: all fresh (ours from last read)
@@ -293,7 +295,8 @@ class ServoIO(abc.ABC):
         if fb.fault is not None:
             self._latch(fb.fault)
         if self._io_latched is not None:
-            fb.fault = self._io_latched
+            if fb.fault is not self._io_latched:     # ours, written into the driver's Feedback
+                fb.fault = buf.reported = self._io_latched
             if self._io_enabled:
                 self._fault_stop()
         return fb
@@ -371,3 +374,4 @@ class _Buffers:
         self.any_stale = False
         self.last_time = -math.inf
         self.wrote = False
+        self.reported: Fault | None = None     # the latched fault read() last put into a Feedback
