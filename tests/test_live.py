@@ -143,17 +143,20 @@ def test_the_page_in_headless_chromium_shows_the_traces(tmp_path):
         time.sleep(3)                                       # the loop runs, the ring fills
         cmd = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                "--disable-dev-shm-usage", "--no-first-run", "--hide-scrollbars", "--window-size=1200,1000",
-               f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=4000",
-               f"--screenshot={shot}", url]
+               f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=30000",
+               f"--screenshot={shot}", url + "?frames=3"]
         shot_run = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
-        dom = subprocess.run([*cmd[:-2], "--dump-dom", url], capture_output=True, text=True, timeout=180).stdout
+        dom = subprocess.run([*cmd[:-2], "--dump-dom", url + "?frames=3"], capture_output=True, text=True, timeout=180).stdout
     finally:
         proc.terminate()
         proc.communicate(timeout=60)
     assert shot.is_file(), f"chromium wrote no screenshot: {shot_run.stderr[-800:]}"
     ARTEFACTS.mkdir(exist_ok=True)
     shutil.copy(shot, ARTEFACTS / "live_view.png")
-    assert "ticks " in dom and "frames " in dom and "no data" not in dom    # the page drew from the ring
+    import re
+    status = re.search(r'id="status">([^<]*)<', dom)
+    assert status and status.group(1).startswith("ticks ") and "frames 3" in status.group(1), dom[:400]
+    assert int(status.group(1).split()[1]) > 100                       # the page drew from the ring
     import matplotlib.image as mpimg
     img = mpimg.imread(shot)[..., :3]
     blue = (np.abs(img - np.array([0x1f, 0x77, 0xb4]) / 255).sum(axis=2) < 0.15).sum()   # θ traces
