@@ -146,8 +146,9 @@ def run(config: str | os.PathLike | dict = "paper_simulation", overrides: Overri
     summary = _clean(execute(runner, trials, out))
     n = runner.loop.n
     traces = [_trace(to_output_units(rec.record, n), n, rec.summary) for rec in runner.trials]
-    net = runner.loop.network
-    return RunResult(summary, traces, Path(out) if out is not None else None, net.W.copy(), net.V.copy())
+    net = runner.loop.network          # None for a controller without the paper's network
+    W, V = (net.W.copy(), net.V.copy()) if net is not None else (None, None)
+    return RunResult(summary, traces, Path(out) if out is not None else None, W, V)
 
 
 def open_results(folder: str | os.PathLike) -> RunResult:
