@@ -53,6 +53,36 @@ def one_run(seconds: int, live: bool) -> dict:
     return summary["realtime_run"]
 
 
+def tap_cost(ticks: int = 20000) -> tuple[float, float]:
+    """Simulated-time tick rate without and with the ring tap (CPU cost only, no pacing), ticks/s."""
+    import time
+    from stack.config import load_config
+    from stack.live.ring import Ring
+    from stack.live.session import Tap
+    from stack.runner import build_runner
+    import numpy as np
+
+    cfg = load_config("paper_simulation", ["output.figures=false", "trials.lead_in_periods=0"])
+    rates = {False: [], True: []}
+    for rep in range(3):
+        for tapped in (False, True):
+            runner = build_runner(cfg)
+            ring = Ring.create(runner.loop.n, 8192) if tapped else None
+            if ring is not None:
+                runner.loop.tap = Tap(ring, runner)
+            runner.loop.start()
+            t = np.arange(ticks) * runner.period_s
+            pos, vel, _ = runner.traj.sample(t)
+            t0 = time.perf_counter()
+            runner.loop.run_segment(pos, vel, nn_output=True, learning=True)
+            rates[tapped].append(ticks / (time.perf_counter() - t0))
+            runner.io.disable()
+            runner.io.close()
+            if ring is not None:
+                ring.close()
+    return statistics.median(rates[False][1:]), statistics.median(rates[True][1:])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=int, default=10)
@@ -60,6 +90,9 @@ def main() -> int:
     args = ap.parse_args()
     runs: dict[bool, list[dict]] = {False: [], True: []}
     load0 = os.getloadavg()[0]
+    bare, tapped = tap_cost()
+    print(f"tick rate in simulated time: {bare:,.0f} ticks/s without the tap, {tapped:,.0f} with it "
+          f"(cost of the tap: {100 * (bare / tapped - 1):.1f} % of a tick)", flush=True)
     one_run(2, True)                                  # warm-up: compile, start-up, page cache
     for r in range(args.rounds):
         for live in ((False, True) if r % 2 == 0 else (True, False)):

@@ -9,13 +9,14 @@ any free port; it prints ``http://H:P/`` as its first line):
   at most ``N`` points (default 600): ``{"count", "joints", "t": [...], "theta_d": [[...] per
   joint], ..., "error", "lateness_us"}`` in deg, deg/s, V and µs.
 
-It only reads the ring: it never blocks the loop.  It exits when the ring is gone or on SIGTERM.
+It only reads the ring: it never blocks the loop, and it runs at a lower priority (nice 10).  It exits when the ring is gone or on SIGTERM.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -91,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=0)
     ap.add_argument("--title", default="")
     args = ap.parse_args(argv)
+    try:                 # the view is not real-time work: the loop's process comes first (halscope)
+        os.nice(10)
+    except (AttributeError, OSError):
+        pass
     try:
         ring = Ring.attach(args.ring)
     except (FileNotFoundError, ValueError) as exc:
