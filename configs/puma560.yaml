@@ -20,8 +20,9 @@ controller:
     cutoff_hz: 100.0
   network:
     hidden: 12                      # 12-12-6
-    gamma: [0.03, 0.03, 0.01, 0.005, 0.005, 0.005]
-    lambda: 0.01
+    gamma: [0.03, 0.03, 0.01, 0.002, 0.002, 0.002]    # E: ∝ 1/b_jj (b ≈ w K r / M_jj ≈ 0.9, 0.9, 2.6, 5, 5, 5)
+    lambda: 0.001                   # E: the paper's 0.01 (and 0.005) let the hidden layer chatter by
+    init_scale: 0.2                 #    trial 3-5 (every joint at ~9 V RMS); 0.001 learns smoothly
 trials:
   count: 10
 driver:

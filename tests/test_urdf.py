@@ -165,3 +165,15 @@ def test_learning_lowers_every_joints_error_by_trial_10(name: str) -> None:
     rms = [t["rms_position_error_deg"] for t in summary["trials"]]
     for j in range(len(rms[0])):
         assert rms[10][j] < rms[0][j], f"joint {j + 1}: trial 10 {rms[10][j]:.3f} vs PD {rms[0][j]:.3f}"
+
+
+@pytest.mark.parametrize("coupled", [True, False])
+def test_compiled_inverse_inertia_equals_the_base_class(coupled: bool) -> None:
+    """L̄⁻¹ = M⁻¹ K r of the compiled chain (the learning law's hot path) against the base formula."""
+    raw = load_config(CONFIGS / "puma560.yaml")["robot"]
+    model = robot_model_from_config(raw)
+    assert model.chain is not None
+    from stack.robot.base import RobotModel
+    for q, _, _ in _states(6, count=10):
+        np.testing.assert_allclose(model.inverse_inertia(q, coupled), RobotModel.inverse_inertia(model, q, coupled),
+                                   rtol=1e-10, atol=1e-12)
