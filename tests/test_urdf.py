@@ -177,3 +177,13 @@ def test_compiled_inverse_inertia_equals_the_base_class(coupled: bool) -> None:
     for q, _, _ in _states(6, count=10):
         np.testing.assert_allclose(model.inverse_inertia(q, coupled), RobotModel.inverse_inertia(model, q, coupled),
                                    rtol=1e-10, atol=1e-12)
+
+
+def test_three_joints_over_can_run_as_in_process() -> None:
+    """One simulated drive node per joint on the virtual bus: the same PD trial as the sim driver."""
+    base = ["output.figures=false", "trials.lead_in_periods=0"]
+    sim = run_experiment(load_config(CONFIGS / "three_link.yaml", base), trials=0)
+    can = run_experiment(load_config(CONFIGS / "three_link.yaml", base + ["driver.name=can"]), trials=0)
+    assert not can["faults"] and len(can["trials"][0]["rms_position_error_deg"]) == 3
+    np.testing.assert_allclose(can["trials"][0]["rms_position_error_deg"], sim["trials"][0]["rms_position_error_deg"],
+                               rtol=1e-12)
