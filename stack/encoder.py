@@ -6,7 +6,9 @@ previous reading is taken modulo 2^b,
     d = ((c_k - c_{k-1} + 2^(b-1)) mod 2^b) - 2^(b-1),
 
 and accumulated, so the unwrapped position is continuous as long as a joint moves less than half
-the counter range per tick.
+the counter range per tick.  A joint whose counts are not fresh this tick (``Feedback.fresh``) is
+not differenced at all: its reference reading and its total stay as they were, so whatever a driver
+leaves in a stale slot (held counts, zeros) never enters the unwrapped angle.
 """
 from __future__ import annotations
 
@@ -18,17 +20,20 @@ from stack.jit import njit
 
 
 @njit
-def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int) -> None:
+def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int, fresh: np.ndarray) -> None:
     # d = ((c_k - c_{k-1} + 2^(b-1)) mod 2^b) - 2^(b-1), with the modulo as a bit mask so that no
     # intermediate needs more than 64 bits (two's-complement wrap-around is harmless under the mask)
     if bits >= 64:
         for j in range(counts.shape[0]):
-            total[j] += counts[j] - last[j]
-            last[j] = counts[j]
+            if fresh[j]:
+                total[j] += counts[j] - last[j]
+                last[j] = counts[j]
         return
     half = np.int64(1) << np.int64(bits - 1)
     mask = (half - np.int64(1)) * np.int64(2) + np.int64(1)       # 2^b - 1 without overflow
     for j in range(counts.shape[0]):
+        if not fresh[j]:
+            continue
         d = ((counts[j] - last[j] + half) & mask) - half
         total[j] += d
         last[j] = counts[j]
@@ -42,9 +47,9 @@ def _to_rad(total: np.ndarray, rad_per_count: np.ndarray, offset: np.ndarray, ou
 
 @njit
 def _decode(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int,
-            rad_per_count: np.ndarray, offset: np.ndarray, out: np.ndarray) -> None:
+            rad_per_count: np.ndarray, offset: np.ndarray, out: np.ndarray, fresh: np.ndarray) -> None:
     """One tick: unwrap, then convert to radians (one kernel call on the hot path)."""
-    _unwrap(counts, last, total, bits)
+    _unwrap(counts, last, total, bits, fresh)
     _to_rad(total, rad_per_count, offset, out)
 
 
@@ -58,6 +63,7 @@ class EncoderDecoder:
         self._last = np.zeros(n, dtype=np.int64)
         self._total = np.zeros(n, dtype=np.int64)
         self._offset = np.zeros(n)
+        self._all_fresh = np.ones(n, dtype=np.bool_)
         self.theta = np.zeros(n)
 
     def reset(self, counts: np.ndarray, theta0: np.ndarray | None = None) -> np.ndarray:
@@ -76,7 +82,10 @@ class EncoderDecoder:
         _to_rad(self._total, self.rad_per_count, self._offset, self.theta)
         return self.theta
 
-    def update(self, counts: np.ndarray) -> np.ndarray:
-        """Read ``counts`` (int64 array); returns the unwrapped angles (rad), updated in place."""
-        _decode(counts, self._last, self._total, self.bits, self.rad_per_count, self._offset, self.theta)
+    def update(self, counts: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
+        """Read ``counts`` (int64 array); returns the unwrapped angles (rad), updated in place.
+
+        ``fresh`` (bool per joint, None = all): a stale joint keeps its last unwrapped angle."""
+        _decode(counts, self._last, self._total, self.bits, self.rad_per_count, self._offset, self.theta,
+                self._all_fresh if fresh is None else fresh)
         return self.theta

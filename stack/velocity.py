@@ -6,6 +6,16 @@ counts/rev and 1 ms.  Estimators work on the unwrapped angle from :mod:`stack.en
 wrap-around never reaches them) and take the sample interval ``dt`` from the feedback time stamps;
 a sample with ``dt <= 0`` (a repeated or out-of-order time stamp) is ignored.
 
+**Stale joints are predicted, never differentiated.**  ``update(theta, dt, fresh)`` takes the
+per-joint freshness of the reading (``Feedback.fresh``): a joint whose counts are not new this tick
+is advanced by the estimator's own model over ``dt`` (the Kalman and tracking-loop predict steps;
+constant velocity for the difference and window estimators), its velocity is the model's, and its
+entry of ``theta`` is overwritten in place with the predicted angle, so that the PID's D term, the
+safety checks and the learning law downstream all see the prediction, never a held count.  When
+the joint's counts are fresh again, the difference estimators difference over the whole interval
+since its last measurement (the joint's ``age``), so the held reading never shows as a velocity
+dip and a step.
+
 Kinds (``controller.velocity.kind``); the measured comparison is in ``docs/velocity.md``:
 
 * ``backward_difference`` - (θ_k − θ_{k−1}) / T, no filtering (the reference for benchmarks);
@@ -83,6 +93,7 @@ class VelocityEstimator(abc.ABC):
     def __init__(self, joints: int, period_s: float) -> None:
         self.period_s = period_s
         self.velocity = np.zeros(joints)
+        self._all_fresh = np.ones(joints, dtype=np.bool_)
 
     @property
     def lag_s(self) -> float:
@@ -102,21 +113,33 @@ class VelocityEstimator(abc.ABC):
         """Re-sync the estimator's own state (``self.velocity`` is already set)."""
 
     @abc.abstractmethod
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
-        """Take the angle sampled ``dt`` seconds after the previous one; returns the velocity estimate."""
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
+        """Take the angle sampled ``dt`` seconds after the previous one; returns the velocity estimate.
+
+        ``fresh`` (bool per joint, None = all fresh): a stale joint is predicted by the model and
+        its ``theta`` entry is overwritten in place with the predicted angle."""
 
 
 # ----------------------------------------------------------------------------- backward difference
 
 
 @njit
-def _lowpass_step(theta: np.ndarray, last: np.ndarray, vel: np.ndarray, dt: float, alpha: float) -> None:
-    if dt <= 0.0:
-        return
+def _lowpass_step(theta: np.ndarray, last: np.ndarray, age: np.ndarray, vel: np.ndarray, dt: float,
+                  alpha: float, fresh: np.ndarray) -> None:
+    # a fresh joint: difference over the whole interval since its last measurement (age + dt);
+    # a stale one: constant velocity from the last measurement, predicted angle into theta
     for j in range(theta.shape[0]):
-        raw = (theta[j] - last[j]) / dt
-        vel[j] += alpha * (raw - vel[j])
-        last[j] = theta[j]
+        if fresh[j]:
+            if dt <= 0.0:
+                continue
+            raw = (theta[j] - last[j]) / (age[j] + dt)
+            vel[j] += alpha * (raw - vel[j])
+            last[j] = theta[j]
+            age[j] = 0.0
+        else:
+            if dt > 0.0:
+                age[j] += dt
+            theta[j] = last[j] + vel[j] * age[j]
 
 
 class LowPassDifference(VelocityEstimator):
@@ -126,6 +149,7 @@ class LowPassDifference(VelocityEstimator):
         super().__init__(joints, period_s)
         self.tau = 0.0 if cutoff_hz is None else 1.0 / (2.0 * math.pi * cutoff_hz)
         self._last = np.zeros(joints)
+        self._age = np.zeros(joints)        # seconds since each joint's last fresh sample
         self._dt_cached = -1.0
         self._alpha = 1.0
 
@@ -138,12 +162,14 @@ class LowPassDifference(VelocityEstimator):
 
     def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._last[:] = theta
+        self._age[:] = 0.0
 
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
         if dt != self._dt_cached:   # exact discretisation of the first-order low-pass
             self._dt_cached = dt
             self._alpha = 1.0 if self.tau == 0.0 or dt <= 0.0 else 1.0 - math.exp(-dt / self.tau)
-        _lowpass_step(theta, self._last, self.velocity, dt, self._alpha)
+        _lowpass_step(theta, self._last, self._age, self.velocity, dt, self._alpha,
+                      self._all_fresh if fresh is None else fresh)
         return self.velocity
 
 
@@ -172,13 +198,19 @@ class _Window:
 
 
 @njit
-def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray) -> tuple:
-    """Append a sample to the ring buffer; returns (capacity, samples held, index of the newest)."""
+def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray,
+          fresh: np.ndarray, vel: np.ndarray) -> tuple:
+    """Append a sample to the ring buffer; returns (capacity, samples held, index of the newest).
+
+    A stale joint gets the constant-velocity prediction from its newest sample (also written into
+    ``theta``), so the window stays on the fitted line and the held count never enters a fit."""
     n = times.shape[0]
     newest = state[0]
     nxt = (newest + 1) % n
     times[nxt] = times[newest] + dt
     for j in range(theta.shape[0]):
+        if not fresh[j]:
+            theta[j] = buf[j, newest] + vel[j] * dt
         buf[j, nxt] = theta[j]
     state[0] = nxt
     if state[1] < n:
@@ -187,11 +219,20 @@ def _push(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, stat
 
 
 @njit
+def _hold_stale(theta: np.ndarray, buf: np.ndarray, state: np.ndarray, fresh: np.ndarray) -> None:
+    """No time advance: a stale joint's angle is its newest (predicted or measured) sample."""
+    for j in range(theta.shape[0]):
+        if not fresh[j]:
+            theta[j] = buf[j, state[0]]
+
+
+@njit
 def _lsq_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray,
-              vel: np.ndarray) -> None:
+              vel: np.ndarray, fresh: np.ndarray) -> None:
     if dt <= 0.0:
+        _hold_stale(theta, buf, state, fresh)
         return
-    n, m, newest = _push(theta, dt, buf, times, state)
+    n, m, newest = _push(theta, dt, buf, times, state, fresh, vel)
     t0 = times[newest]
     if m < 2:
         return
@@ -204,6 +245,8 @@ def _lsq_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, 
         d = times[(newest - k) % n] - t0 - tmean
         stt += d * d
     for j in range(theta.shape[0]):
+        if not fresh[j]:
+            continue                  # predicted: the velocity is held (constant-velocity model)
         ref = buf[j, newest]
         sty = 0.0
         for k in range(m):
@@ -234,22 +277,26 @@ class LeastSquaresFit(_WindowEstimator):
     def lag_s(self) -> float:
         return 0.5 * (self.window - 1) * self.period_s
 
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
         b = self._buf
-        _lsq_step(theta, dt, b.theta, b.time, b.state, self.velocity)
+        _lsq_step(theta, dt, b.theta, b.time, b.state, self.velocity,
+                  self._all_fresh if fresh is None else fresh)
         return self.velocity
 
 
 @njit
 def _foaw_step(theta: np.ndarray, dt: float, buf: np.ndarray, times: np.ndarray, state: np.ndarray,
-               bound: np.ndarray, vel: np.ndarray) -> None:
+               bound: np.ndarray, vel: np.ndarray, fresh: np.ndarray) -> None:
     # end-fit FOAW (Janabi-Sharifi et al. 2000): grow the window while the line through the newest
     # and the oldest sample of the window passes within ±d of every sample between them.
     if dt <= 0.0:
+        _hold_stale(theta, buf, state, fresh)
         return
-    n, m, newest = _push(theta, dt, buf, times, state)
+    n, m, newest = _push(theta, dt, buf, times, state, fresh, vel)
     tk = times[newest]
     for j in range(theta.shape[0]):
+        if not fresh[j]:
+            continue                  # predicted: the velocity is held (constant-velocity model)
         yk = buf[j, newest]
         d = bound[j]
         best = 0.0
@@ -275,9 +322,10 @@ class AdaptiveWindowFit(_WindowEstimator):
         super().__init__(joints, period_s, int(max_window) + 1)
         self.bound = np.asarray(bound_rad, dtype=np.float64)
 
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
         b = self._buf
-        _foaw_step(theta, dt, b.theta, b.time, b.state, self.bound, self.velocity)
+        _foaw_step(theta, dt, b.theta, b.time, b.state, self.bound, self.velocity,
+                   self._all_fresh if fresh is None else fresh)
         return self.velocity
 
 
@@ -286,12 +334,18 @@ class AdaptiveWindowFit(_WindowEstimator):
 
 @njit
 def _pll_step(theta: np.ndarray, dt: float, pos: np.ndarray, vel: np.ndarray, kp: float,
-              ki: float) -> None:
-    # ODrive's encoder PLL: predict, then correct position and velocity with the position error
-    if dt <= 0.0:
-        return
+              ki: float, fresh: np.ndarray) -> None:
+    # ODrive's encoder PLL: predict, then correct position and velocity with the position error;
+    # a stale joint gets the predict step only
     for j in range(theta.shape[0]):
+        if dt <= 0.0:
+            if not fresh[j]:
+                theta[j] = pos[j]
+            continue
         pos[j] += dt * vel[j]
+        if not fresh[j]:
+            theta[j] = pos[j]
+            continue
         err = theta[j] - pos[j]
         pos[j] += dt * kp * err
         vel[j] += dt * ki * err
@@ -310,8 +364,9 @@ class TrackingLoop(VelocityEstimator):
     def _resync(self, theta: np.ndarray, velocity: np.ndarray | None) -> None:
         self._pos[:] = theta
 
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
-        _pll_step(theta, dt, self._pos, self.velocity, self.kp, self.ki)
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
+        _pll_step(theta, dt, self._pos, self.velocity, self.kp, self.ki,
+                  self._all_fresh if fresh is None else fresh)
         return self.velocity
 
 
@@ -345,8 +400,10 @@ def _kalman_matrices(dt: float, q: float, f: np.ndarray, qm: np.ndarray) -> None
 
 @njit
 def _kalman_step(theta: np.ndarray, state: np.ndarray, cov: np.ndarray, r: np.ndarray,
-                 f: np.ndarray, qm: np.ndarray, tmp: np.ndarray, vel: np.ndarray) -> None:
-    # one predict/update cycle with the measurement z = θ + v, var(v) = r
+                 f: np.ndarray, qm: np.ndarray, tmp: np.ndarray, vel: np.ndarray,
+                 fresh: np.ndarray) -> None:
+    # one predict/update cycle with the measurement z = θ + v, var(v) = r; a stale joint gets the
+    # predict step only (no measurement), and its predicted angle goes into theta
     n = state.shape[1]
     for j in range(theta.shape[0]):
         # predict: x = F x, P = F P Fᵀ + Q
@@ -369,6 +426,10 @@ def _kalman_step(theta: np.ndarray, state: np.ndarray, cov: np.ndarray, r: np.nd
                 for c in range(n):
                     s += tmp[1 + a, c] * f[b, c]
                 cov[j, a, b] = s
+        if not fresh[j]:
+            theta[j] = state[j, 0]
+            vel[j] = state[j, 1]
+            continue
         # update with the measured angle (H = [1, 0, ...])
         sres = cov[j, 0, 0] + r[j]
         innov = theta[j] - state[j, 0]
@@ -414,13 +475,17 @@ class KalmanFilter(VelocityEstimator):
         for k in range(self.order):     # about one count of uncertainty per derivative and sample
             self._cov[:, k, k] = self.r / t ** (2 * k)
 
-    def update(self, theta: np.ndarray, dt: float) -> np.ndarray:
+    def update(self, theta: np.ndarray, dt: float, fresh: np.ndarray | None = None) -> np.ndarray:
+        mask = self._all_fresh if fresh is None else fresh
         if dt <= 0.0:
+            for j in range(mask.shape[0]):
+                if not mask[j]:
+                    theta[j] = self._state[j, 0]
             return self.velocity
         if dt != self._dt_cached:
             self._dt_cached = dt
             _kalman_matrices(dt, self.q, self._f, self._qm)
-        _kalman_step(theta, self._state, self._cov, self.r, self._f, self._qm, self._tmp, self.velocity)
+        _kalman_step(theta, self._state, self._cov, self.r, self._f, self._qm, self._tmp, self.velocity, mask)
         return self.velocity
 
 

@@ -90,3 +90,29 @@ def test_tracking_loop_checked_against_the_real_period_when_built() -> None:
     section = {"kind": "pll", "bandwidth_rad_s": 100.0}   # fine at 1 ms, unstable at 10 ms
     with pytest.raises(ConfigError, match="bandwidth_rad_s"):
         make_estimator(section, 2, 0.01, rad_per_count=[2.0 * math.pi / 4096] * 2)
+
+
+@pytest.mark.parametrize("section", SECTIONS, ids=lambda s: s["kind"] + str(len(s)))
+@pytest.mark.parametrize("lost", [1, 2])
+def test_a_stale_joint_is_predicted_not_differentiated(section: dict, lost: int) -> None:
+    """Joint 0's counts are held for ``lost`` ticks (the driver flags them stale): its velocity
+    stays on the ramp and its angle is the prediction; joint 1 (fresh) is not disturbed."""
+    est = build(section)
+    speed = np.array([1.5, -0.8])
+    t, theta = 0.0, np.array([0.1, 0.2])
+    est.reset(theta, speed)
+    for _ in range(400):
+        t += PERIOD
+        est.update(theta + speed * t, PERIOD)
+    held = theta + speed * t
+    fresh = np.array([False, True])
+    for _ in range(lost):
+        t += PERIOD
+        sample = np.array([held[0], (theta + speed * t)[1]])   # joint 0 held, joint 1 new
+        v = est.update(sample, PERIOD, fresh).copy()
+        np.testing.assert_allclose(v, speed, rtol=2e-3)
+        assert sample[0] == pytest.approx(theta[0] + speed[0] * t, abs=1e-6)   # the prediction
+    for _ in range(3):                                          # fresh again: no dip, no step
+        t += PERIOD
+        v = est.update(theta + speed * t, PERIOD)
+        np.testing.assert_allclose(v, speed, rtol=2e-3)
