@@ -5,6 +5,12 @@ prints the help and exits 0.
 Exit status: 0 done; 1 the run stopped on a fault (safe stop done, results written); 2 bad input
 (config or command line: one clear line, no traceback); 3 drive or bus unavailable; 130 / 143
 interrupted by SIGINT / SIGTERM (safe stop done, results written).
+
+Signals are never lost: ``run`` installs its SIGINT / SIGTERM handlers on its first line, before the
+config is read or the driver made; a signal that arrives before the control loop exists is handed
+to it as soon as it does, and the loop then never enables the servo.  ``servostack reset CONFIG``
+is the explicit fault reset (CiA 402 "fault reset"): it opens the drive, clears its latched fault
+and leaves it disabled (exit 0; 3 if the drive cannot be reached).
 """
 from __future__ import annotations
 
@@ -62,6 +68,11 @@ def _parser() -> argparse.ArgumentParser:
     drive.add_argument("--bitrate", type=int)
     drive.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
 
+    reset = sub.add_parser("reset", help="clear a latched fault or e-stop of the drive (explicit fault reset)")
+    reset.add_argument("config")
+    reset.add_argument("--driver", help="driver name (entry point in servostack.drivers)")
+    reset.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+
     ident = sub.add_parser("identify", help="identify the dead band or the friction of each joint")
     kinds = ident.add_subparsers(dest="what", required=True, parser_class=_Parser)
     dz = kinds.add_parser("deadzone", help="slow open-loop voltage ramps per joint and direction")
@@ -116,7 +127,47 @@ def _table(summary: dict) -> str:
     return "\n".join(rows)
 
 
+class _SignalStop:
+    """SIGINT / SIGTERM handlers for ``run``, installed at once; the signals received are kept and
+    handed to the control loop whenever it exists (so none is lost during start-up)."""
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self._loop = None
+        self._previous = {s: signal.signal(s, self._on_signal) for s in SIGNAL_EXIT}
+
+    def _fault(self) -> Fault:
+        return Fault(FaultCode.INTERRUPTED, None, signal.Signals(self.received[0]).name)
+
+    def _on_signal(self, signum: int, _frame: object) -> None:
+        self.received.append(signum)
+        if self._loop is not None:
+            self._loop.request_stop(self._fault())
+
+    def attach(self, loop: object) -> None:
+        """From now on a signal stops ``loop``; one received already does so at once."""
+        self._loop = loop
+        if self.received:
+            loop.request_stop(self._fault())
+
+    def status(self) -> int | None:
+        return SIGNAL_EXIT.get(signal.Signals(self.received[0]), 130) if self.received else None
+
+    def restore(self) -> None:
+        for s, h in self._previous.items():
+            signal.signal(s, h)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    stop = _SignalStop()                 # the first line: no signal is lost from here to exit
+    try:
+        return _run(args, stop)
+    finally:
+        stop.restore()
+
+
+def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
+    from stack.pacing import realtime_line
     from stack.runner import build_runner, execute
 
     if args.trials is not None and args.trials < 0:
@@ -136,13 +187,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.live:                     # the view in its own process, fed by a shared-memory ring
         from stack.live import attach
         live = attach(runner, args.live, lambda m: print(m, file=sys.stderr, flush=True))
-    received: list[int] = []
-
-    def on_signal(signum: int, _frame: object) -> None:
-        received.append(signum)
-        runner.loop.request_stop(Fault(FaultCode.INTERRUPTED, None, signal.Signals(signum).name))
-
-    previous = {s: signal.signal(s, on_signal) for s in SIGNAL_EXIT}
+    stop.attach(runner.loop)          # a signal received during start-up stops the loop at once
     try:
         if progress:
             progress(f"servostack run: {cfg['name']} on driver {name!r}, "
@@ -154,22 +199,22 @@ def cmd_run(args: argparse.Namespace) -> int:
                          + ("  WARNING: above 70 %" if load > 70.0 else ""))
         summary = execute(runner, args.trials, out)
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
         if progress is not None:
             progress.close()
         if live is not None:
             live.close()
     from stack.progress import realtime_text
-    text = "\n".join(x for x in (_table(summary), realtime_text(summary), f"results written to {out}/") if x)
+    honest = realtime_line(summary["realtime_run"]) if "realtime_run" in summary else ""
+    text = "\n".join(x for x in (_table(summary), realtime_text(summary), honest, f"results written to {out}/")
+                     if x)
     if want_json(args):
         print(text, file=sys.stderr)
         from stack.results import _clean
         emit_json(_clean(summary))
     else:
         print(text)
-    if received:
-        return SIGNAL_EXIT.get(signal.Signals(received[0]), 130)
+    if stop.status() is not None:
+        return stop.status()
     if summary["faults"]:
         print(f"stopped on fault: {'; '.join(f['message'] for f in summary['faults'])}", file=sys.stderr)
         return EXIT_FAULT
@@ -205,6 +250,26 @@ def cmd_drive(args: argparse.Namespace) -> int:
     return int(serve(cfg, interface=args.interface, channel=args.channel, bitrate=args.bitrate) or 0)
 
 
+def cmd_reset(args: argparse.Namespace) -> int:
+    """The explicit fault reset: open the drive, clear its latched fault (and the drive's own),
+    leave it disabled, report.  Exit 0; 3 if the drive cannot be reached."""
+    from drivers.registry import create_driver
+
+    cfg = _load(args)
+    io = create_driver(cfg["driver"]["name"], cfg["robot"], dict(cfg["driver"]["options"]))
+    try:
+        io.open()
+        before = io.latched_fault
+        io.reset_fault()
+        after = io.latched_fault
+    finally:
+        io.disable()
+        io.close()
+    print(f"servostack reset: driver {cfg['driver']['name']!r}: fault reset done "
+          f"(latched before: {before or 'none'}; after: {after or 'none'}); the servo is disabled")
+    return EXIT_OK if after is None else EXIT_FAULT
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from drivers.registry import create_driver
     from stack import identify
@@ -233,7 +298,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "check": cmd_check, "drive": cmd_drive, "identify": cmd_identify}
+COMMANDS = {"run": cmd_run, "check": cmd_check, "drive": cmd_drive, "identify": cmd_identify,
+            "reset": cmd_reset}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -27,6 +27,20 @@ written here):
    u = u_0 + d_c sign(ω) + f_v ω.  With the band from (2), the Coulomb part is c_right − b_r.
 
 ``write_fragment`` writes a YAML fragment a config can ``extends:`` (``controller.deadzone``).
+
+**Supervision.**  Every tick of every experiment is checked (``_Bench.tick``) before the next
+command is computed, and the first violation raises :class:`~stack.errors.FaultStop` after the
+safe stop (0 V, servo disabled, the fault latched in the ServoIO; the CLI exits 1):
+
+* the soft position limits and the velocity limit of the ``safety`` section (as in a run);
+* the following error of every joint under PD (moves, holds, band and friction tests), with the
+  run's speed-dependent bound (``safety.following_error``);
+* a direction check: a joint that speeds up *against* its voltage (|θ̇| above
+  ``DIRECTION_RAD_S`` and rising, θ̇·u < 0, |u| above ``DIRECTION_MIN_V``) for ``DIRECTION_S`` is
+  a motor (or encoder) wired backwards: a correct motor only moves against its voltage while it
+  is braked by it.  At the first motion of an open-loop ramp the sign of the motion must be the
+  ramp's.  Either way the message says the sign looks wrong;
+* a time limit on the whole experiment (``TIME_LIMIT_S`` of servo time).
 """
 from __future__ import annotations
 
@@ -39,7 +53,8 @@ import numpy as np
 
 from stack.errors import ConfigError, FaultStop
 from stack.loop import ControlLoop
-from stack.servoio import ServoIO
+from stack.safety import FE_MIN, FE_PER_SPEED, POS_HI, POS_LO, VEL_MAX
+from stack.servoio import Fault, FaultCode, ServoIO
 from stack.velocity import LeastSquaresFit
 
 MOTION_COUNTS = 2            # break-away: at least this many counts moved ...
@@ -51,6 +66,10 @@ BAND_SKIP_S = 0.01           # skip after switching to the test voltage (electri
 BAND_WINDOW_S = 0.06         # test voltage held this long
 BAND_POINTS = 8              # test voltages per direction of motion
 MAX_RAMP_V = 5.0             # a ramp that reaches this without motion is reported as a failure
+DIRECTION_RAD_S = 0.05       # direction check: speeding up against the voltage above this speed ...
+DIRECTION_MIN_V = 0.3        # ... with at least this voltage ...
+DIRECTION_S = 0.05           # ... for this long is a motor (or encoder) wired backwards
+TIME_LIMIT_S = 3600.0        # servo time one identification may take at most
 
 Progress = Callable[[str], None] | None
 
@@ -80,6 +99,16 @@ class _Bench:
         self.time = 0.0
         self.u = np.zeros(self.n)
         self.hold = np.zeros(self.n)       # PD targets of the joints not under test
+        # supervision: the run's limits, the PD references of this tick, the direction check
+        self.limits = loop.safety.limits
+        self.ref = np.zeros(self.n)
+        self.ref_vel = np.zeros(self.n)
+        self.tracking = np.zeros(self.n, dtype=bool)
+        self.against = np.zeros(self.n, dtype=np.int64)
+        self._last_speed = np.zeros(self.n)
+        self._direction_ticks = max(1, round(DIRECTION_S / self.period))
+        self.time_limit_s = TIME_LIMIT_S
+        self.elapsed_s = 0.0
 
     def start(self) -> None:
         self.io.open()
@@ -104,6 +133,46 @@ class _Bench:
         if fault is not None:
             raise FaultStop(fault)
 
+    def _trip(self, code: FaultCode, joint: int | None, detail: str) -> None:
+        """Safe stop now (0 V, disabled, latched in the ServoIO), then raise FaultStop."""
+        fault = Fault(code, joint, detail)
+        self.io.latch_fault(fault)
+        self.stop()
+        raise FaultStop(fault)
+
+    def supervise(self) -> None:
+        """The checks of the module docstring, on this tick's angles, velocities and command."""
+        lim = self.limits
+        for j in range(self.n):
+            th, w = self.theta[j], self.pd_velocity[j]
+            if not (lim[POS_LO, j] <= th <= lim[POS_HI, j]):
+                self._trip(FaultCode.POSITION_LIMIT, j, f"θ = {math.degrees(th):.2f}° (identify)")
+            if abs(w) > lim[VEL_MAX, j]:
+                self._trip(FaultCode.VELOCITY_LIMIT, j, f"|θ̇| = {math.degrees(abs(w)):.1f}°/s (identify)")
+            if self.tracking[j]:
+                err = self.ref[j] - th
+                if abs(err) > lim[FE_MIN, j] + lim[FE_PER_SPEED, j] * abs(self.ref_vel[j]):
+                    self._trip(FaultCode.FOLLOWING_ERROR, j, f"|θd − θ| = {math.degrees(abs(err)):.2f}° (identify)")
+            speed, u = self.velocity[j], self.u[j]
+            if (abs(speed) > DIRECTION_RAD_S and abs(speed) > self._last_speed[j] and speed * u < 0.0
+                    and abs(u) > DIRECTION_MIN_V):
+                self.against[j] += 1
+                if self.against[j] >= self._direction_ticks:
+                    self.wrong_sign(j, f"it sped up to {speed:+.2f} rad/s against {u:+.2f} V "
+                                       f"for {self.against[j] * self.period * 1e3:.0f} ms")
+            else:
+                self.against[j] = 0
+            self._last_speed[j] = abs(speed)
+        self.tracking[:] = False
+        if self.elapsed_s > self.time_limit_s:
+            self._trip(FaultCode.DRIVE_INTERNAL, None,
+                       f"identify exceeded its time limit of {self.time_limit_s:g} s of servo time")
+
+    def wrong_sign(self, joint: int, how: str) -> None:
+        self._trip(FaultCode.ENCODER, joint,
+                   f"the sign looks wrong: joint {joint + 1} moves against its voltage ({how}); "
+                   "is the motor (or the encoder) wired backwards?")
+
     def tick(self) -> None:
         """Write ``self.u`` (clipped to the limits), then read the next sample."""
         np.clip(self.u, -self.limit, self.limit, out=self.u)
@@ -114,8 +183,10 @@ class _Bench:
         self.time = fb.time_s
         self.theta[:] = self.decoder.update(fb.counts)
         dt = dt if dt > 0 else self.period
+        self.elapsed_s += dt
         self.estimator.update(self.theta, dt)          # updates self.velocity in place
         self.pd_estimator.update(self.theta, dt)       # updates self.pd_velocity in place
+        self.supervise()
 
     def coupling(self, joint: int) -> np.ndarray:
         """M_jk / M_jj (k = 0..n-1; 1 at k = j) of the robot model at the present angles."""
@@ -123,6 +194,7 @@ class _Bench:
         return m[joint] / m[joint, joint]
 
     def pd(self, j: int, target: float, target_vel: float) -> float:
+        self.ref[j], self.ref_vel[j], self.tracking[j] = target, target_vel, True    # supervised
         return self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
 
     def hold_others(self, joint: int) -> None:
@@ -173,6 +245,8 @@ def _ramp(bench: _Bench, joint: int, direction: int, rate: float) -> float:
         moved = direction * (bench.theta[joint] - start)
         if moved >= min_move and direction * bench.velocity[joint] >= MOTION_RAD_S:
             return u
+        if moved <= -min_move and direction * bench.velocity[joint] <= -MOTION_RAD_S:
+            bench.wrong_sign(joint, f"its first motion under a {u:+.2f} V ramp went the other way")
     return math.nan
 
 

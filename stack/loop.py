@@ -8,6 +8,17 @@ limits are the loop's, applied to every controller.  ``run_segment`` runs a stre
 precomputed desired trajectory with the controller's output (u_n) and learning switched on or off,
 and stops at the first fault after driving the servo to its safe state (0 V, disabled, learning
 frozen).  Data flows one way through a tick; all buffers are allocated once.
+
+Freshness: the ServoIO base class says per joint whether this tick's counts are new
+(``Feedback.fresh``) and owns the one staleness rule (a joint stale for ``stale_ticks_fault``
+ticks is DRIVE_TIMEOUT).  A stale joint is predicted by the velocity estimator's model, never
+differentiated: the D term, the safety checks and the learning law see the prediction.
+
+Faults latch in the ServoIO: every fault the loop stops on (its own, the drive's, an e-stop, a
+signal) stays latched there, so ``enable()`` is refused (:class:`~stack.servoio.FaultLatched`)
+until :meth:`ControlLoop.reset_fault` (the CiA 402 / ros2_control fault-reset transition:
+FAULT -> explicit reset -> disabled -> enable).  A stop request (a signal, an e-stop) is never
+cleared by ``enable()``.
 """
 from __future__ import annotations
 
@@ -31,9 +42,6 @@ from stack.safety import SafetySupervisor, check_state, clip_voltage, limit_outp
 from stack.servoio import Fault, FaultCode, ServoIO
 from stack.trajectory import delayed
 from stack.velocity import make_estimator
-
-# consecutive ticks whose feedback time stamp does not advance before it is a DRIVE_TIMEOUT fault
-STALE_TICKS_FAULT = 3
 
 # time-series columns: t, then per joint θd, θ, θ̇d, θ̇ (estimated), u_l, u_n, u
 SIGNALS = ("theta_d", "theta", "theta_dot_d", "theta_dot", "u_l", "u_n", "u")
@@ -125,9 +133,10 @@ class ControlLoop:
         # an observer of every recorded row, ``tap(rec, k)`` (the live view's ring: stack.live);
         # called after the write, so the command has gone out before it runs
         self.tap: Callable[[np.ndarray, int], None] | None = None
-        self.estop_latched = False
         self.faults: list[Fault] = []
         self._last_time = 0.0
+        self._all_fresh = np.ones(n, dtype=np.bool_)
+        self._none_fresh = np.zeros(n, dtype=np.bool_)
 
     def warm_up(self) -> None:
         """Call every kernel of the tick once on scratch copies, so that compiling or loading the
@@ -138,8 +147,8 @@ class ControlLoop:
         theta, vel = np.zeros(n), np.zeros(n)
         rows = np.zeros((1, n))
         qd, ad, e = np.zeros(2 * n), np.zeros(n), np.zeros(2 * n)
-        copy.deepcopy(self.encoder).update(np.zeros(n, dtype=np.int64))
-        copy.deepcopy(self.estimator).update(theta, self.period_s)
+        copy.deepcopy(self.encoder).update(np.zeros(n, dtype=np.int64), self._all_fresh)
+        copy.deepcopy(self.estimator).update(theta, self.period_s, self._all_fresh)
         tick_inputs(0, rows, rows, rows, rows, theta, vel, qd, ad, e)
         ctl = copy.deepcopy(self.controller)
         ctl.bind(qd, ad, e)
@@ -168,10 +177,13 @@ class ControlLoop:
         """Enable (or re-enable) and re-sync: encoder, estimator, integrators and sensitivity.
 
         Returns the measured angles, from which the caller plans (nothing jumps on re-enable).
-        Refused (DriveError) while an e-stop is latched: call :meth:`clear_estop` first.
+        Refused (:class:`~stack.servoio.FaultLatched`) while a fault is latched in the ServoIO:
+        call :meth:`reset_fault` first.  A pending stop request (a signal) is kept: the servo is
+        not enabled and the request is recorded as the fault.
         """
-        if self.estop_latched:
-            raise DriveError("e-stop is latched: clear it (clear_estop) before enabling")
+        if self.stop_requested is not None:
+            self.safe_stop(self.stop_requested)
+            return self.encoder.theta
         self.io.enable()
         fb = self.io.read()
         if fb.fault is not None:
@@ -182,13 +194,14 @@ class ControlLoop:
         self.controller.reset()
         self._last_time = fb.time_s
         self.enabled = True
-        self.stop_requested = None
         return theta.copy()
 
     def safe_stop(self, fault: Fault | None) -> None:
-        """0 V, servo off, learning frozen; the fault is recorded.  Safe to call more than once."""
+        """0 V, servo off, learning frozen; the fault is recorded and latched in the ServoIO (until
+        :meth:`reset_fault`).  Safe to call more than once."""
         if fault is not None:
             self.faults.append(fault)
+            self.io.latch_fault(fault)
         self.learning_frozen = fault is not None or self.learning_frozen
         self.u[:] = 0.0
         self.u_n[:] = 0.0
@@ -202,18 +215,25 @@ class ControlLoop:
             self.io.disable()
 
     def request_stop(self, fault: Fault) -> None:
-        """Ask the loop to stop at the next tick (signal handlers, e-stop)."""
-        self.stop_requested = fault
+        """Ask the loop to stop at the next tick (signal handlers, e-stop).  Kept until
+        :meth:`reset_fault`: ``enable()`` never clears it."""
+        if self.stop_requested is None:
+            self.stop_requested = fault
 
-    def estop(self) -> None:
-        """Emergency stop: the next tick faults to the safe state, and enabling is refused until
-        :meth:`clear_estop` is called."""
-        self.estop_latched = True
-        self.request_stop(Fault(FaultCode.ESTOP, None, "e-stop"))
+    def estop(self, detail: str = "e-stop") -> None:
+        """Emergency stop: latched in the ServoIO at once (0 V from its next write on, enable
+        refused), and the loop stops at its next tick.  Cleared only by :meth:`reset_fault`."""
+        fault = Fault(FaultCode.ESTOP, None, detail)
+        self.io.latch_fault(fault)
+        self.request_stop(fault)
 
-    def clear_estop(self) -> None:
-        self.estop_latched = False
-        if self.stop_requested is not None and self.stop_requested.code == FaultCode.ESTOP:
+    def reset_fault(self) -> None:
+        """The explicit fault reset (CiA 402 "fault reset", ros2_control's error -> inactive): clears
+        the ServoIO's latched fault (and the drive's own) and a pending e-stop or fault stop; the
+        servo stays disabled until :meth:`enable`.  A stop requested by a signal is not cleared:
+        the process is on its way out."""
+        self.io.reset_fault()
+        if self.stop_requested is not None and self.stop_requested.code != FaultCode.INTERRUPTED:
             self.stop_requested = None
 
     def unfreeze_learning(self) -> None:
@@ -258,7 +278,7 @@ class ControlLoop:
             pacer.start()
             paced_from = pacer.count
         wall0 = time.perf_counter()
-        stale = 0
+        all_fresh, none_fresh = self._all_fresh, self._none_fresh
         try:
             for k in range(ticks):
                 if self.stop_requested is not None:
@@ -271,19 +291,16 @@ class ControlLoop:
                     fault = fb.fault
                     break
                 t = fb.time_s
+                fresh = fb.fresh if fb.fresh is not None else all_fresh
+                # the base class judged freshness (its one staleness rule); a time stamp that did
+                # not advance is no new sample: every joint keeps its prediction (dt = 0)
                 if t > last_t:
-                    dt = t - last_t
-                    stale = 0
-                else:                     # feedback did not advance: stale, tolerated for a tick or two
-                    dt = period
-                    stale += 1
-                    if stale >= STALE_TICKS_FAULT:
-                        fault = Fault(FaultCode.DRIVE_TIMEOUT, None,
-                                      f"feedback time stamp stuck for {stale} ticks")
-                        break
-                last_t = t
-                theta = enc_update(fb.counts)
-                vel = est_update(theta, dt)                                   # estimate
+                    dt, est_fresh = t - last_t, fresh
+                    last_t = t
+                else:
+                    dt, est_fresh = 0.0, none_fresh
+                theta = enc_update(fb.counts, fresh)
+                vel = est_update(theta, dt, est_fresh)     # estimate; stale joints: the prediction
                 tick_inputs(k, pos_d, vel_d, vel_cmp, acc_d, theta, vel, qd, ad, e)
                 command(k, theta, vel, dt, nn_output)                         # control: u_l, u_n
                 code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
@@ -298,6 +315,8 @@ class ControlLoop:
                 comp(u_sum, u)                                                # compensate
                 clip_voltage(u, volt_limit)                                   # limit
                 write(u)                                                      # write
+                if pacer is not None:
+                    pacer.done()                                              # compute time
                 record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
                 if tap is not None:
                     tap(rec, k)
