@@ -135,6 +135,8 @@ class _SignalStop:
         self.received: list[int] = []
         self._loop = None
         self._previous = {s: signal.signal(s, self._on_signal) for s in SIGNAL_EXIT}
+        # a signal a launcher held blocked (pending) is delivered now, to these handlers
+        self._mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, list(SIGNAL_EXIT))
 
     def _fault(self) -> Fault:
         return Fault(FaultCode.INTERRUPTED, None, signal.Signals(self.received[0]).name)
@@ -156,10 +158,11 @@ class _SignalStop:
     def restore(self) -> None:
         for s, h in self._previous.items():
             signal.signal(s, h)
+        signal.pthread_sigmask(signal.SIG_SETMASK, self._mask)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    stop = _SignalStop()                 # the first line: no signal is lost from here to exit
+def cmd_run(args: argparse.Namespace, stop: _SignalStop | None = None) -> int:
+    stop = stop or _SignalStop()         # main() installs it on its first line; no signal is lost
     try:
         return _run(args, stop)
     finally:
@@ -303,11 +306,21 @@ COMMANDS = {"run": cmd_run, "check": cmd_check, "drive": cmd_drive, "identify": 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    stop = _SignalStop()                 # first line: a signal during parsing is kept for ``run``
     try:
-        parser = _parser()
-        args = parser.parse_args(argv)
-        from stack.cli_tools import setup_logging
-        setup_logging(args)
+        try:
+            parser = _parser()
+            args = parser.parse_args(argv)
+            from stack.cli_tools import setup_logging
+            setup_logging(args)
+        except BaseException:
+            stop.restore()
+            raise
+        if args.command == "run":
+            return cmd_run(args, stop)
+        stop.restore()
+        if stop.status() is not None:
+            return stop.status()
         if args.command is None:
             parser.print_help()
             return EXIT_OK

@@ -63,3 +63,43 @@ def test_sigterm_over_can_leaves_the_drives_disabled_at_zero_volts(tmp_path):
         commands = [frames[i] for i, a in enumerate(ids) if a == node << 5 | Command.COMMAND and i > at - 4]
         assert commands and commands[-1].split("#")[1] == "0000"     # 0 V, then DISABLE
         assert not any(a == node << 5 | Command.ENABLE for a in ids[at:])
+
+
+# the start-up sweep: the child imports the CLI, blocks SIGINT/SIGTERM (a signal during the
+# interpreter's own start-up reaches no Python code at all), says READY and calls main(), whose first
+# line installs the handlers and unblocks; a signal at each delay after READY lands somewhere in
+# start-up (argument parsing, config, driver, JIT load, enable, lead-in) or early in trial 0
+_CHILD = ("import signal, sys; from stack import cli; "
+          "signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM]); "
+          "print('READY', flush=True); sys.exit(cli.main(sys.argv[1:]))")
+STARTUP_DELAYS_S = (0.0, 0.02, 0.1, 0.3, 0.8, 1.5)
+
+
+def _signal_during_startup(signum: int, delay_s: float, out) -> tuple[int, str]:
+    import time
+    cmd = [sys.executable, "-c", _CHILD, "run", str(CONFIGS / "paper_simulation.yaml"), "--trials", "500",
+           "--out", str(out), *FAST]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+        time.sleep(delay_s)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("signum, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_anywhere_in_start_up_is_never_lost(signum, status, tmp_path):
+    for delay in STARTUP_DELAYS_S:
+        out = tmp_path / f"out-{delay}"
+        code, err = _signal_during_startup(signum, delay, out)
+        assert code == status, f"delay {delay} s: exit {code}\n{err}"
+        assert "Traceback" not in err
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["completed"] is False, f"delay {delay} s"
+        assert summary["faults"][0]["code"] == "interrupted"
+        assert not (out / "weights.json").exists(), f"delay {delay} s: weights written"
