@@ -8,7 +8,8 @@ previous reading is taken modulo 2^b,
 and accumulated, so the unwrapped position is continuous as long as a joint moves less than half
 the counter range per tick.  A joint whose counts are not fresh this tick (``Feedback.fresh``) is
 not differenced at all: its reference reading and its total stay as they were, so whatever a driver
-leaves in a stale slot (held counts, zeros) never enters the unwrapped angle.
+leaves in a stale slot (held counts, zeros) never enters the unwrapped angle; ``stale`` counts the
+stale readings per joint (the run's ``stale_readings``).
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ from stack.jit import njit
 
 
 @njit
-def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int, fresh: np.ndarray) -> None:
+def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int, fresh: np.ndarray,
+            stale: np.ndarray) -> None:
     # d = ((c_k - c_{k-1} + 2^(b-1)) mod 2^b) - 2^(b-1), with the modulo as a bit mask so that no
     # intermediate needs more than 64 bits (two's-complement wrap-around is harmless under the mask)
     if bits >= 64:
@@ -28,11 +30,14 @@ def _unwrap(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int, 
             if fresh[j]:
                 total[j] += counts[j] - last[j]
                 last[j] = counts[j]
+            else:
+                stale[j] += 1
         return
     half = np.int64(1) << np.int64(bits - 1)
     mask = (half - np.int64(1)) * np.int64(2) + np.int64(1)       # 2^b - 1 without overflow
     for j in range(counts.shape[0]):
         if not fresh[j]:
+            stale[j] += 1
             continue
         d = ((counts[j] - last[j] + half) & mask) - half
         total[j] += d
@@ -47,9 +52,10 @@ def _to_rad(total: np.ndarray, rad_per_count: np.ndarray, offset: np.ndarray, ou
 
 @njit
 def _decode(counts: np.ndarray, last: np.ndarray, total: np.ndarray, bits: int,
-            rad_per_count: np.ndarray, offset: np.ndarray, out: np.ndarray, fresh: np.ndarray) -> None:
+            rad_per_count: np.ndarray, offset: np.ndarray, out: np.ndarray, fresh: np.ndarray,
+            stale: np.ndarray) -> None:
     """One tick: unwrap, then convert to radians (one kernel call on the hot path)."""
-    _unwrap(counts, last, total, bits, fresh)
+    _unwrap(counts, last, total, bits, fresh, stale)
     _to_rad(total, rad_per_count, offset, out)
 
 
@@ -64,6 +70,7 @@ class EncoderDecoder:
         self._total = np.zeros(n, dtype=np.int64)
         self._offset = np.zeros(n)
         self._all_fresh = np.ones(n, dtype=np.bool_)
+        self.stale = np.zeros(n, dtype=np.int64)     # stale readings per joint, cumulative
         self.theta = np.zeros(n)
 
     def reset(self, counts: np.ndarray, theta0: np.ndarray | None = None) -> np.ndarray:
@@ -87,5 +94,5 @@ class EncoderDecoder:
 
         ``fresh`` (bool per joint, None = all): a stale joint keeps its last unwrapped angle."""
         _decode(counts, self._last, self._total, self.bits, self.rad_per_count, self._offset, self.theta,
-                self._all_fresh if fresh is None else fresh)
+                self._all_fresh if fresh is None else fresh, self.stale)
         return self.theta

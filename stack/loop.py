@@ -85,6 +85,7 @@ class SegmentResult:
     fault: Fault | None
     record: np.ndarray
     pacing: dict | None = None
+    stale_readings: list[int] | None = None    # per joint: readings predicted, not measured
 
 
 class ControlLoop:
@@ -178,13 +179,13 @@ class ControlLoop:
 
         Returns the measured angles, from which the caller plans (nothing jumps on re-enable).
         Refused (:class:`~stack.servoio.FaultLatched`) while a fault is latched in the ServoIO:
-        call :meth:`reset_fault` first.  A pending stop request (a signal) is kept: the servo is
+        call :meth:`reset_fault` first.  A pending stop request of a signal is kept: the servo is
         not enabled and the request is recorded as the fault.
         """
-        if self.stop_requested is not None:
+        if self.stop_requested is not None and self.stop_requested.code == FaultCode.INTERRUPTED:
             self.safe_stop(self.stop_requested)
             return self.encoder.theta
-        self.io.enable()
+        self.io.enable()        # FaultLatched while a fault (an e-stop) is latched
         fb = self.io.read()
         if fb.fault is not None:
             self.safe_stop(fb.fault)
@@ -279,6 +280,7 @@ class ControlLoop:
             paced_from = pacer.count
         wall0 = time.perf_counter()
         all_fresh, none_fresh = self._all_fresh, self._none_fresh
+        stale0 = self.encoder.stale.copy()
         try:
             for k in range(ticks):
                 if self.stop_requested is not None:
@@ -332,7 +334,8 @@ class ControlLoop:
         if fault is not None:
             fault = self._describe(fault)
             self.safe_stop(fault)
-        return SegmentResult(k, wall, fault, rec[:k], pacer.report(paced_from) if pacer is not None else None)
+        return SegmentResult(k, wall, fault, rec[:k], pacer.report(paced_from) if pacer is not None else None,
+                             [int(x) for x in self.encoder.stale - stale0])
 
     def _describe(self, fault: Fault) -> Fault:
         if fault.detail:

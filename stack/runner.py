@@ -133,6 +133,8 @@ class TrialRunner:
         summary = {"trial": trial, "learning": learning, "ticks": seg.ticks, "wall_s": seg.wall_s,
                    **trial_metrics(seg.record, n),
                    "faults": [seg.fault.as_dict()] if seg.fault is not None else []}
+        if seg.stale_readings is not None:
+            summary["stale_readings"] = seg.stale_readings
         if seg.pacing is not None:
             summary["realtime"] = seg.pacing
         stats = self.io.stats()

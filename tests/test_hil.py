@@ -54,8 +54,10 @@ def test_fault_injection_over_can(kind, can_servo, fault_injector, servostack_co
     cfg = servostack_config(None, *FAST, "driver.name=can")
     io = fault_injector(can_servo(), FaultPlan.single(kind, 400), seed=1)
     summary = run_experiment(cfg, io, trials=0, out_dir=tmp_path)
-    assert summary["faults"] and io.ticks_to_safe_state() <= 1
-    assert io.limit_violations == [] and not io.io.enabled and np.all(io.io.applied_volts == 0.0)
+    # a lost reading: the base class's 3rd stale tick faults (the injector says nothing itself)
+    assert summary["faults"] and io.ticks_to_safe_state() <= (2 if kind == "drop" else 1)
+    assert io.limit_violations == [] and io.applied_violations == []
+    assert not io.io.enabled and np.all(io.io.applied_volts == 0.0)
 
 
 def test_can_drive_that_falls_silent_is_a_drive_timeout(can_servo, servostack_config, tmp_path):

@@ -16,11 +16,10 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from drivers.sim import SimServoIO
 from stack import cli
 from stack.config import load_config
-from stack.errors import DriveError
 from stack.loop import SIGNALS, ControlLoop
-from stack.runner import run_experiment
+from stack.runner import TrialRunner, run_experiment
 from stack.safety import SafetySupervisor, check_state, project_weights
-from stack.servoio import FaultCode
+from stack.servoio import Fault, FaultCode, FaultLatched
 from stack.testing.faults import FaultInjectingServoIO, FaultPlan
 from stack.weights import save_weights
 
@@ -73,9 +72,31 @@ def test_written_voltage_never_exceeds_the_limit_and_is_never_nan(w_scale, v_sca
     pos, vel = sine(300, amp, 2.0, offset_deg=offset)
     loop.run_segment(pos, vel, nn_output=True, learning=True)
     assert io.writes > 0 or io.reads > 0
-    assert io.limit_violations == []
+    # what the driver APPLIED, at the plant (the simulated D/A's output), every tick
+    assert io.applied_violations == []
     assert np.isfinite(io.io.applied_volts).all()
-    assert io.max_abs_volts <= 10.0
+    assert io.max_applied_volts <= 10.0 * (1 + 1e-3) and io.max_abs_volts <= 10.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(limit=st.floats(0.5, 9.5), volts=st.lists(st.one_of(huge, finite_or_not), min_size=2, max_size=2),
+       enabled=st.booleans())
+def test_servoio_write_applies_at_most_the_limit_whatever_is_written(limit, volts, enabled):
+    """Straight through ServoIO.write (no control loop in front): the plant never sees more than
+    ``robot.volt_limit_V``, below the D/A's own range, and never NaN."""
+    cfg = load_config(PAPER, [*FAST, f"robot.volt_limit_V=[{limit}, {limit}]"])
+    io = SimServoIO(cfg["robot"])
+    io.open()
+    if enabled:
+        io.enable()
+    io.read()
+    with np.errstate(all="ignore"):
+        io.write(np.array(volts, dtype=np.float64))
+    applied = io.applied_volts
+    assert np.isfinite(applied).all()
+    assert np.all(np.abs(applied) <= limit + 0.01)          # one D/A step of slack
+    if enabled and np.isfinite(volts).all():
+        np.testing.assert_allclose(applied, np.clip(volts, -limit, limit), atol=0.01)
 
 
 # ---------------------------------------------------------------------------- non-finite
@@ -93,6 +114,9 @@ def test_non_finite_weights_freeze_learning_zero_the_network_and_write_zero_volt
     assert loop.learning_frozen and np.all(loop.u_n == 0.0)
     assert not io.io.enabled and np.all(io.io.applied_volts == 0.0) and io.limit_violations == []
     # frozen: a new segment after re-enable neither learns nor ... until explicitly unfrozen
+    with pytest.raises(FaultLatched):
+        loop.enable()                                      # the fault is latched in the ServoIO
+    loop.reset_fault()
     loop.enable()
     before = loop.network.W.copy()
     loop.run_segment(*sine(50), nn_output=False, learning=True)
@@ -148,8 +172,8 @@ def test_velocity_limit_trips(paper_cfg):
 
 
 def test_stuck_feedback_is_a_drive_timeout_within_3_ticks(paper_cfg):
-    cfg = paper_cfg(*FAST)   # a driver without a deadline: the same feedback again, no timeout reported
-    loop, io = started_loop(cfg, FaultPlan(drop_percent=100.0, start_tick=100, driver_checks=False))
+    cfg = paper_cfg(*FAST)   # the same feedback again, nobody says so: the base class's staleness rule
+    loop, io = started_loop(cfg, FaultPlan(drop_percent=100.0, start_tick=100))
     seg = loop.run_segment(*sine(2000), nn_output=False, learning=False)
     assert seg.fault.code == FaultCode.DRIVE_TIMEOUT and "no fresh feedback" in seg.fault.detail
     assert 100 <= seg.ticks <= 103
@@ -212,21 +236,106 @@ def test_projection_scales_into_the_ball_and_keeps_direction(scale, norm_max, se
 
 # ---------------------------------------------------------------------------- e-stop and re-enable
 
-def test_estop_latches_until_cleared(paper_cfg):
+def test_estop_latches_in_the_servoio_and_only_an_explicit_reset_clears_it(paper_cfg):
     cfg = paper_cfg(*FAST)
     loop, io = started_loop(cfg)
     loop.run_segment(*sine(100), nn_output=False, learning=False)
     loop.estop()
+    assert io.latched_fault.code == FaultCode.ESTOP           # latched at once, in the ServoIO
     seg = loop.run_segment(*sine(100), nn_output=False, learning=False)
     assert seg.fault.code == FaultCode.ESTOP and seg.ticks == 0
     assert not io.io.enabled and np.all(io.io.applied_volts == 0.0)
-    for _ in range(2):
-        with pytest.raises(DriveError, match="e-stop is latched"):
+    for _ in range(2):                                        # ESTOP followed by enable: refused
+        with pytest.raises(FaultLatched, match="estop"):
             loop.enable()
+        with pytest.raises(FaultLatched):
+            io.enable()                                       # also straight at the ServoIO
     assert loop.run_segment(*sine(10), nn_output=False, learning=False).ticks == 0
-    loop.clear_estop()
+    assert not io.io.enabled
+    loop.reset_fault()                                        # the explicit fault reset ...
+    assert io.latched_fault is None and not io.enabled        # ... leaves the servo disabled
     loop.enable()
     assert loop.run_segment(*sine(100), nn_output=False, learning=False).fault is None
+
+
+def test_every_fault_the_loop_stops_on_is_latched_until_reset(paper_cfg):
+    cfg = paper_cfg(*FAST, "safety.velocity_limit_deg_s=[60, 400]")
+    loop, io = started_loop(cfg)
+    seg = loop.run_segment(*sine(2000), nn_output=False, learning=False)
+    assert seg.fault.code == FaultCode.VELOCITY_LIMIT and io.latched_fault.code == FaultCode.VELOCITY_LIMIT
+    with pytest.raises(FaultLatched):
+        loop.enable()
+    loop.reset_fault()
+    loop.enable()
+    assert loop.enabled
+
+
+def test_a_stop_request_survives_enable_and_the_servo_is_never_enabled(paper_cfg):
+    cfg = paper_cfg(*FAST)
+    io = FaultInjectingServoIO(SimServoIO(cfg["robot"]), None)
+    loop = ControlLoop(cfg, io)
+    loop.request_stop(Fault(FaultCode.INTERRUPTED, None, "SIGTERM"))   # a signal during start-up
+    loop.start()
+    assert not loop.enabled and not io.enabled and io.writes == 0
+    assert loop.faults[-1].code == FaultCode.INTERRUPTED
+    loop.reset_fault()                                        # a signal's stop is not a fault to reset
+    loop.enable()
+    assert not loop.enabled and loop.stop_requested.code == FaultCode.INTERRUPTED
+
+
+class _RecordingSim(SimServoIO):
+    """A simulated servo that logs every command the driver receives and every disable."""
+
+    def __init__(self, robot: dict) -> None:
+        super().__init__(robot)
+        self.log: list[tuple[str, np.ndarray | None]] = []
+
+    def _write(self, volts: np.ndarray) -> None:
+        self.log.append(("write", volts.copy()))
+        super()._write(volts)
+
+    def _disable(self) -> None:
+        self.log.append(("disable", None))
+        super()._disable()
+
+
+@pytest.mark.parametrize("plan", [FaultPlan(glitch_counts=60_000, joint=0, start_tick=700),
+                                  FaultPlan(corrupt_percent=100.0, joint=1, start_tick=900, stop_tick=901)],
+                         ids=["glitch", "corrupt"])
+def test_safe_stop_writes_zero_volts_before_it_disables(paper_cfg, plan):
+    """A fault the core finds itself (the supervisor's limits): its own 0 V write comes before
+    disable(), so a drive that ignores DISABLE (or acts on it a tick late) still gets 0 V.  (A fault
+    the ServoIO latches, it stops at once in read().)"""
+    cfg = paper_cfg(*FAST)
+    sim = _RecordingSim(cfg["robot"])
+    loop = ControlLoop(cfg, FaultInjectingServoIO(sim, plan))
+    loop.start()
+    seg = loop.run_segment(*sine(1500), nn_output=False, learning=False)
+    assert seg.fault is not None
+    first_disable = next(i for i, (what, _) in enumerate(sim.log) if what == "disable" and i > 0)
+    kind, last = sim.log[first_disable - 1]
+    assert kind == "write" and np.all(last == 0.0)
+    assert np.abs(sim.log[first_disable - 2][1]).max() > 0.1      # it was working before the stop
+
+
+def test_each_learning_trial_restarts_the_sensitivity_sum(paper_cfg):
+    """Eq. (27) is summed from the start of each trial: the b the learning law sees at the first
+    tick of trial 2 is that of trial 1's first tick, not the end of trial 1's sum."""
+    cfg = paper_cfg(*FAST)
+    runner = TrialRunner(cfg, SimServoIO(cfg["robot"]))
+    net = runner.loop.network
+    learn, norms = net.learn, []
+
+    def recording_learn(e, b):
+        norms.append(float(np.abs(b).sum()))
+        return learn(e, b)
+
+    net.learn = recording_learn
+    runner.run(2)
+    ticks = runner.ticks_per_trial
+    assert len(norms) == 2 * ticks
+    assert norms[ticks] == pytest.approx(norms[0], rel=0.5)
+    assert norms[ticks - 1] > 20 * norms[0]                    # the sum had grown by the trial's end
 
 
 def test_re_enable_after_a_fault_resyncs_so_nothing_jumps(paper_cfg):
@@ -240,7 +349,9 @@ def test_re_enable_after_a_fault_resyncs_so_nothing_jumps(paper_cfg):
     for _ in range(200):                                    # the arm coasts at 0 V while disabled
         io.read()
         io.write(np.zeros(2))
-    io.reset_fault()                                        # the explicit reset: enable() alone is refused
+    with pytest.raises(FaultLatched):
+        loop.enable()                                       # enable() alone is refused
+    loop.reset_fault()                                      # the explicit reset
     theta0 = loop.enable()
     hold = np.repeat(theta0[None, :], 200, axis=0)
     seg2 = loop.run_segment(hold, np.zeros_like(hold), nn_output=False, learning=False)
