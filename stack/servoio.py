@@ -244,6 +244,12 @@ class ServoIO(abc.ABC):
         if self._io_latched is None:
             self._io_latched = fault
 
+    def latch_fault(self, fault: Fault) -> None:
+        """Latch ``fault`` from outside the driver (the core's safety supervisor, a software e-stop):
+        0 V from the next write on, reported on every read, ``enable()`` refused until
+        :meth:`reset_fault`.  The first latched fault stays."""
+        self._latch(fault)
+
     def open(self) -> None:
         if self._io_opened:
             return
