@@ -33,7 +33,7 @@ import numpy as np
 
 from stack.deadzone import DeadZoneCompensator
 from stack.encoder import EncoderDecoder
-from stack.errors import BusError, DriveError
+from stack.errors import BusError
 from stack.controllers import make_controller
 from stack.jit import njit
 from stack.pacing import DeadlinePacer

@@ -1,12 +1,15 @@
 """Identification on SimServoIO: the dead band, the friction fit, and the YAML fragment."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from drivers.sim.servo import SimServoIO
 from stack.config import load_config
-from stack.errors import ConfigError
-from stack.identify import identify_deadzone, identify_friction, write_fragment
+from stack.errors import ConfigError, FaultStop
+from stack.identify import MOTION_COUNTS, identify_deadzone, identify_friction, write_fragment
+from stack.servoio import FaultCode
+from stack.testing.faults import FaultInjectingServoIO, FaultPlan
 
 
 @pytest.fixture(scope="module")
@@ -65,3 +68,62 @@ def test_fragment_is_extendable_and_sets_the_compensation(tmp_path, deadzone_res
 def test_positions_near_the_joint_limits_are_refused(cfg: dict) -> None:
     with pytest.raises(ConfigError, match="--positions"):
         identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[140.0])
+
+
+class _TracedSim(SimServoIO):
+    """The simulated servo, logging joint 1's encoder counts at every read."""
+
+    def __init__(self, robot: dict) -> None:
+        super().__init__(robot)
+        self.trace: list[int] = []
+
+    def _read(self):
+        fb = super()._read()
+        self.trace.append(int(fb.counts[0]))
+        return fb
+
+
+def test_a_motor_wired_backwards_stops_identify_within_half_a_second(cfg: dict) -> None:
+    sim = _TracedSim(cfg["robot"])
+    io = FaultInjectingServoIO(sim, FaultPlan.single("reverse", 0, joint=0))
+    with pytest.raises(FaultStop) as info:
+        identify_deadzone(cfg, io, positions_deg=[10.0], repeats=1)
+    fault = info.value.fault
+    assert fault.code == FaultCode.ENCODER and fault.joint == 0
+    assert "sign looks wrong" in fault.detail and "backwards" in fault.detail
+    moved = next(k for k, c in enumerate(sim.trace) if abs(c - sim.trace[0]) > MOTION_COUNTS)
+    stopped_after_s = (io.safe_tick - moved) * cfg["robot"]["period_s"]
+    assert 0.0 <= stopped_after_s <= 0.5
+    assert not sim.enabled and np.all(sim.applied_volts == 0.0)
+    assert sim.latched_fault is None and io.latched_fault.code == FaultCode.ENCODER
+
+
+def test_identify_with_a_motor_wired_backwards_exits_1_saying_the_sign_looks_wrong(monkeypatch, capsys) -> None:
+    import drivers.registry as registry
+    from stack import cli
+
+    monkeypatch.setattr(registry, "create_driver", lambda name, robot, options: FaultInjectingServoIO(
+        SimServoIO(robot), FaultPlan.single("reverse", 0, joint=1)))
+    status = cli.main(["identify", "friction", "configs/paper_experiment.yaml", "--speeds", "0.5"])
+    err = capsys.readouterr().err
+    assert status == 1 and "sign looks wrong" in err and "joint 2" in err and "Traceback" not in err
+
+
+def test_identify_has_a_time_limit(cfg: dict, monkeypatch) -> None:
+    import stack.identify as ident
+
+    monkeypatch.setattr(ident, "TIME_LIMIT_S", 0.5)
+    io = SimServoIO(cfg["robot"])
+    with pytest.raises(FaultStop, match="time limit of 0.5 s"):
+        identify_friction(cfg, io, speeds_rad_s=[0.3])
+    assert not io.enabled and np.all(io.applied_volts == 0.0)
+
+
+def test_identify_stops_at_the_soft_position_limit(cfg: dict) -> None:
+    counts = cfg["robot"]["encoder"]["counts_per_rev"][0]
+    io = FaultInjectingServoIO(SimServoIO(cfg["robot"]),
+                               FaultPlan(glitch_counts=int(160 / 360 * counts), joint=0, start_tick=50))
+    with pytest.raises(FaultStop) as info:
+        identify_friction(cfg, io, speeds_rad_s=[0.3])
+    assert (info.value.fault.code, info.value.fault.joint) == (FaultCode.POSITION_LIMIT, 0)
+    assert io.safe_tick == 50 and np.all(io.io.applied_volts == 0.0)
