@@ -399,3 +399,33 @@ def test_a_write_that_raises_is_a_bus_fault_with_safe_stop_and_no_weights(paper_
     assert summary["faults"] and summary["faults"][0]["code"] == "bus"
     assert not (tmp_path / "weights.json").exists()
     assert not io.io.enabled
+
+
+def test_the_reset_command_clears_a_latched_fault_and_leaves_the_servo_disabled(paper_cfg, monkeypatch, capsys):
+    import drivers.registry as registry
+    made: list[FaultInjectingServoIO] = []
+
+    def create_driver(name, robot, options):
+        io = FaultInjectingServoIO(SimServoIO(robot))
+        io.latch_fault(Fault(FaultCode.ESTOP, None, "e-stop button"))     # what a drive would report
+        made.append(io)
+        return io
+
+    monkeypatch.setattr(registry, "create_driver", create_driver)
+    assert cli.main(["reset", str(PAPER)]) == 0
+    out = capsys.readouterr().out
+    assert "latched before: estop" in out and "after: none" in out
+    assert made[0].latched_fault is None and not made[0].enabled
+
+
+def test_the_reset_command_exits_3_when_the_drive_cannot_be_reached(monkeypatch, capsys):
+    import drivers.registry as registry
+
+    class Absent(SimServoIO):
+        def _open(self) -> None:
+            from stack.errors import DriveError
+            raise DriveError("no heartbeat from drive node 1")
+
+    monkeypatch.setattr(registry, "create_driver", lambda name, robot, options: Absent(robot))
+    assert cli.main(["reset", str(PAPER)]) == 3
+    assert "no heartbeat" in capsys.readouterr().err

@@ -250,13 +250,14 @@ def one_run(backend: str, kind: str, seed: int, cfgs: dict, work: Path) -> Outco
     else:
         detected = code in codes
     problem = check_results(out, summary, backend, completed=tolerated)
+    writes_after_safe = io.nonzero_writes_after_safe          # (the hold after the reset writes, rightly)
     if kind == "estop_enable" and detected:
         problem = problem or estop_then_enable(cfg, io)
     by_injector = bool(summary["faults"]) and "(injected)" in summary["faults"][0]["detail"] and kind in SILENT
     result = Outcome(backend, kind, seed, injected=io.first_injection_tick is not None, detected=detected,
                      code=code.name.lower() if code else None, ticks_to_safe=io.ticks_to_safe_state(),
                      bound=bound, violations=len(io.limit_violations),
-                     writes_after_safe=io.nonzero_writes_after_safe, intact=not problem, problem=problem,
+                     writes_after_safe=writes_after_safe, intact=not problem, problem=problem,
                      applied_violations=len(io.applied_violations), by_injector=by_injector, tolerated=tolerated)
     if result.ok:
         shutil.rmtree(out, ignore_errors=True)
