@@ -319,23 +319,23 @@ def test_safe_stop_writes_zero_volts_before_it_disables(paper_cfg, plan):
 
 
 def test_each_learning_trial_restarts_the_sensitivity_sum(paper_cfg):
-    """Eq. (27) is summed from the start of each trial: the b the learning law sees at the first
-    tick of trial 2 is that of trial 1's first tick, not the end of trial 1's sum."""
+    """Eq. (27) is summed from the start of each trial: when trial 2's first learning step runs, the
+    sum is empty again, not what trial 1 left in it."""
     cfg = paper_cfg(*FAST)
     runner = TrialRunner(cfg, SimServoIO(cfg["robot"]))
-    net = runner.loop.network
-    learn, norms = net.learn, []
+    ctl = runner.loop.controller
+    adapt, before = ctl._adapt, []
 
-    def recording_learn(e, b):
-        norms.append(float(np.abs(b).sum()))
-        return learn(e, b)
+    def recording_adapt(k, theta, vel, dt, norm_max):
+        before.append(float(np.abs(ctl.sensitivity.acc).sum()))     # the sum this step starts from
+        return adapt(k, theta, vel, dt, norm_max)
 
-    net.learn = recording_learn
+    ctl._adapt = recording_adapt
     runner.run(2)
     ticks = runner.ticks_per_trial
-    assert len(norms) == 2 * ticks
-    assert norms[ticks] == pytest.approx(norms[0], rel=0.5)
-    assert norms[ticks - 1] > 20 * norms[0]                    # the sum had grown by the trial's end
+    assert len(before) == 2 * ticks
+    assert before[ticks - 1] > 0.0                         # the sum had grown through trial 1 ...
+    assert before[0] == 0.0 and before[ticks] == 0.0       # ... and trial 2 starts it afresh
 
 
 def test_re_enable_after_a_fault_resyncs_so_nothing_jumps(paper_cfg):
