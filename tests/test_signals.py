@@ -65,13 +65,14 @@ def test_sigterm_over_can_leaves_the_drives_disabled_at_zero_volts(tmp_path):
         assert not any(a == node << 5 | Command.ENABLE for a in ids[at:])
 
 
-# the start-up sweep: the child imports the CLI, blocks SIGINT/SIGTERM (a signal during the
-# interpreter's own start-up reaches no Python code at all), says READY and calls main(), whose first
+# the start-up sweep: the child blocks SIGINT/SIGTERM (a signal during the interpreter's own
+# start-up reaches no Python code at all), imports the CLI, says READY and calls main(), whose first
 # line installs the handlers and unblocks; a signal at each delay after READY lands somewhere in
 # start-up (argument parsing, config, driver, JIT load, enable, lead-in) or early in trial 0
-_CHILD = ("import signal, sys; from stack import cli; "
-          "signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM]); "
-          "print('READY', flush=True); sys.exit(cli.main(sys.argv[1:]))")
+# (blocked before the imports: threads they start, e.g. BLAS workers, inherit the mask, so the
+# signal can only reach the main thread once main() unblocks it there)
+_CHILD = ("import signal, sys; signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT, signal.SIGTERM]); "
+          "from stack import cli; print('READY', flush=True); sys.exit(cli.main(sys.argv[1:]))")
 STARTUP_DELAYS_S = (0.0, 0.02, 0.1, 0.3, 0.8, 1.5)
 
 

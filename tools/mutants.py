@@ -1,7 +1,9 @@
 """Mutation check: apply deliberate bugs one at a time and show that the tests fail for each.
 
 Every mutant is a textual patch (an exact snippet of one file and its replacement) applied to a
-temporary copy of the tree, never to the working tree.  For each mutant the tool runs the mutant's
+temporary copy of the tree, never to the working tree (one copy serves every mutant: the patched
+file is restored, with its time stamp, after each, so numba's on-disk cache stays valid for the
+files a mutant did not touch).  For each mutant the tool runs the mutant's
 focused tests (a few test files of the default suite, or a short fault campaign) against that
 copy and records which tests failed.  A mutant "survives" when they all pass: then the suite does
 not guard what the mutant broke, and a test must be added.  Before the mutants, the same focused
@@ -170,11 +172,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{m.name:36s} {m.path:28s} {m.what}")
         return 0
     work = Path(tempfile.mkdtemp(prefix="servostack-mutants-"))
-    base = work / "base"
-    copy_tree(ROOT, base)
+    tree = work / "tree"
+    copy_tree(ROOT, tree)
     if not args.no_baseline:
         targets = sorted({t for m in mutants for t in m.tests if t.startswith("tests/")})
-        status, output = run([*PYTEST, *targets], base)
+        status, output = run([*PYTEST, *targets], tree)
         if status != 0:
             print(output[-3000:], file=sys.stderr)
             print(f"the unmutated tree fails its focused tests ({' '.join(targets)}): no table", file=sys.stderr)
@@ -184,23 +186,24 @@ def main(argv: list[str] | None = None) -> int:
             "|---|---|---|---|---|---|"]
     survived = []
     for m in mutants:
-        tree = work / m.name
-        shutil.copytree(base, tree, ignore=shutil.ignore_patterns(".numba-cache"))
-        diff = apply(m, tree)
-        t0 = time.perf_counter()
-        status, output = run(m.command(), tree)
+        original = work / "original"
+        shutil.copy2(tree / m.path, original)
+        try:
+            diff = apply(m, tree)
+            t0 = time.perf_counter()
+            status, output = run(m.command(), tree)
+        finally:
+            shutil.copy2(original, tree / m.path)       # restored, time stamp included
         killed = status != 0
         fails = failing_tests(output)
         if killed and not fails:
             fails = [output.strip().splitlines()[-1] if output.strip() else f"exit {status}"]
         print(f"{m.name}: {'killed' if killed else 'SURVIVED'} in {time.perf_counter() - t0:.0f} s "
-              f"({', '.join(fails[:2]) or '-'})\n{diff}", file=sys.stderr)
+              f"({', '.join(fails[:2]) or '-'})\n{diff}", file=sys.stderr, flush=True)
         if not killed:
             survived.append(m.name)
         rows.append(f"| `{m.name}` | `{m.path}` | {m.what} | `{' '.join(m.tests)}` | "
                     f"{'yes' if killed else '**no**'} | {'<br>'.join(f'`{f}`' for f in fails[:2]) or '-'} |")
-        if not args.keep:
-            shutil.rmtree(tree, ignore_errors=True)
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
     print("\n".join(rows))
