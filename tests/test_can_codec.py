@@ -16,8 +16,8 @@ FRAME_IDS = [m.frame_id for m in DB.messages]
 
 # raw value ranges of every signal, read from the DBC itself
 def _strategy(signal: cantools.database.can.Signal) -> st.SearchStrategy[int]:
-    if signal.name == "State":
-        return st.sampled_from([int(s) for s in DriveState])
+    if signal.name in codec.ENUMERATIONS:
+        return st.sampled_from(sorted(codec.ENUMERATIONS[signal.name]))
     lo = -(1 << (signal.length - 1)) if signal.is_signed else 0
     hi = (1 << (signal.length - 1)) - 1 if signal.is_signed else (1 << signal.length) - 1
     return st.integers(lo, hi)
@@ -92,8 +92,11 @@ def test_decoding_arbitrary_frames_raises_only_frame_error(frame_id: int, data: 
     (Command.SYNC, 1, {"Tick": 1}),                        # SYNC is broadcast only
     (Command.COMMAND, 0, {"DacCounts": 1}),                # not a broadcast command
     (Command.COMMAND, 1, {"DacCounts": 1 << 15}),          # out of int16
-    (Command.FEEDBACK, 1, {"Counts": 0, "Tick": 0, "State": 7, "Fault": 0, "CommandFresh": 0}),
+    (Command.FEEDBACK, 1, {"Counts": 0, "Tick": 0, "State": 7, "Fault": 0, "CommandFresh": 0,
+                           "Limited": 0, "Refused": 0}),
     (Command.HEARTBEAT, 1, {"State": 1}),                  # missing signals
+    (Command.HEARTBEAT, 1, {"State": 1, "FaultCode": 0, "WatchdogMs": 5, "Cause": 99, "Owner": 1}),
+    (Command.WATCHDOG, 1, {"WatchdogMs": 5, "Seq": 1, "Result": 9}),
 ])
 def test_encode_rejects_invalid_frames(bad: tuple) -> None:
     command, node, values = bad
@@ -105,3 +108,28 @@ def test_drive_fault_codes_map_onto_faultcode() -> None:
     for code in FaultCode:
         assert fault_code_from_drive(int(code)) is code
     assert fault_code_from_drive(200) is FaultCode.DRIVE_INTERNAL
+
+
+def test_estop_decodes_with_any_length_and_other_frames_need_their_dlc() -> None:
+    for node in (0, 1, 63):
+        for length in range(9):
+            assert codec.decode(arbitration_id(node, Command.ESTOP), bytes(length)) == (Command.ESTOP, node, {})
+    with pytest.raises(codec.FrameError):
+        codec.decode(arbitration_id(1, Command.ESTOP), bytes(9))
+    with pytest.raises(codec.FrameError):
+        codec.decode(arbitration_id(1, Command.COMMAND), bytes(2))          # the v1 length
+
+
+def test_dbc_scales_the_dac_signal_in_volts_and_reads_counts_signed() -> None:
+    command = DB.get_message_by_name("N1_Command")
+    assert command.get_signal_by_name("DacCounts").unit == "V"
+    assert command.decode(command.encode({"DacCounts": -2048, "Owner": 1}, scaling=False))["DacCounts"] == -10.0
+    feedback = DB.get_message_by_name("N2_Feedback")
+    assert feedback.get_signal_by_name("Counts").is_signed
+    raw = feedback.encode({"Counts": -5, "Tick": 1, "State": 2, "Fault": 0, "CommandFresh": 1,
+                           "Limited": 0, "Refused": 0}, scaling=False)
+    assert codec.FEEDBACK_RAW.unpack_from(raw)[0] == (1 << 32) - 5          # the same bytes, unsigned
+    heartbeat = DB.get_message_by_name("N1_Heartbeat")
+    for signal, enumeration in (("State", DriveState), ("FaultCode", FaultCode)):
+        choices = heartbeat.get_signal_by_name(signal).choices
+        assert {int(k): str(v) for k, v in choices.items()} == {int(e): e.name for e in enumeration}

@@ -7,14 +7,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from drivers.can.protocol import MAX_NODE, MIN_NODE
+from drivers.can.protocol import MAX_NODE, MIN_NODE, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS
 from drivers.sim.servo import OPTIONS as SIM_OPTIONS
 from stack.config import validate_options
 from stack.config import Bool, Mapping, Number, Spec, String, Vector
 from stack.errors import ConfigError
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
-MAX_WATCHDOG_S = 65.535           # the watchdog timeout travels as uint16 milliseconds
+MIN_WATCHDOG_S = WATCHDOG_MIN_MS / 1000      # the range SET_WATCHDOG accepts (protocol.py)
+MAX_WATCHDOG_S = WATCHDOG_MAX_MS / 1000
 
 
 class Optional_(Spec):
@@ -50,18 +51,30 @@ OPTIONS = Mapping({
                        lambda ctx: list(range(1, ctx["joints"] + 1)), doc="drive node id per joint"),
     "feedback_timeout_s": Number(0.002, positive=True, max=10.0, doc="feedback deadline per tick"),
     "missed_ticks_fault": Number(2, integer=True, min=1, max=3,
-                                 doc="consecutive ticks without feedback before DRIVE_TIMEOUT"),
+                                 doc="consecutive ticks without a joint's feedback before DRIVE_TIMEOUT "
+                                     "(the ServoIO base class's stale-tick rule, per joint)"),
     "presence_timeout_s": Number(1.0, positive=True, max=60.0, doc="heartbeat wait at open"),
-    "watchdog_s": Optional_(Number(min=0.001, max=MAX_WATCHDOG_S),
+    "watchdog_s": Optional_(Number(min=MIN_WATCHDOG_S, max=MAX_WATCHDOG_S),
                             doc="drive watchdog to set at enable (null: keep the drive's)"),
-    "watchdog_max_s": Number(0.1, min=0.001, max=MAX_WATCHDOG_S, doc="refuse to enable above this"),
+    "watchdog_max_s": Number(0.1, min=MIN_WATCHDOG_S, max=MAX_WATCHDOG_S, doc="refuse to enable above this"),
+    "owner_token": Optional_(Number(integer=True, min=1, max=255),
+                             doc="this controller's owner token in ENABLE/COMMAND/DISABLE (null: random)"),
     "send_retries": Number(3, integer=True, min=0, max=100),
     "send_backoff_s": Number(0.0001, min=0.0, max=1.0, doc="first back-off; doubles per retry"),
     "simulated_drive": Optional_(Bool(), doc="run the simulated drive in process (default: on virtual)"),
     "log_file": Optional_(String(), doc="CAN log, format by suffix: .log (candump), .asc, .blf"),
     "realtime": Bool(False, doc="set by --realtime: the in-process drive runs on its own thread"),
     "drive_watchdog_s": Number(0.1, min=0.0, max=MAX_WATCHDOG_S,
-                               doc="the simulated drive's power-on watchdog (0 = off)"),
+                               doc="the simulated drive's power-on watchdog (0 = off: ENABLE refused)"),
+    "drive_volt_limit_V": Optional_(Vector(Number(positive=True), "joints"),
+                                    doc="the simulated drive's own voltage limit (null: robot.volt_limit_V)"),
+    "drive_position_limits_deg": Optional_(Vector(Vector(Number(), 2), "joints"),
+                                           doc="the simulated drive's position limits (null: the robot's "
+                                               "joint_limits_deg)"),
+    "drive_velocity_limit_deg_s": Number(450.0, positive=True, doc="the simulated drive's velocity limit"),
+    "drive_brake_decel_deg_s2": Number(300.0, positive=True,
+                                       doc="deceleration the drive's braking envelope assumes (at most what "
+                                           "a quick stop at the voltage limit achieves)"),
     "drive_silent_after_s": Optional_(Number(min=0.0),
                                       doc="fault injection: the in-process drive falls silent after this "
                                           "much simulated time"),
