@@ -7,6 +7,7 @@ import pytest
 
 from drivers.can import create
 from drivers.can.busload import WARNING_PCT, cyclic_load, frame_bits
+from drivers.can.protocol import DLC, Command
 from stack.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +34,8 @@ def test_default_two_joint_1khz_setup_is_at_most_half_the_bus() -> None:
     assert stats["bus_load_pct"] <= 50.0
     assert stats["bus_load_warning"] is False
     assert stats["bus_load_pct"] == pytest.approx(
-        100 * (frame_bits(2) + 2 * (frame_bits(2) + frame_bits(7)) + 2 * 10 * frame_bits(4) * 1e-3) / 1e3)
+        100 * (frame_bits(2) + 2 * (frame_bits(3) + frame_bits(7)) + 2 * 10 * frame_bits(6) * 1e-3) / 1e3)
+    assert (DLC[Command.SYNC], DLC[Command.COMMAND], DLC[Command.FEEDBACK], DLC[Command.HEARTBEAT]) == (2, 3, 7, 6)
 
 
 def test_warning_above_seventy_percent() -> None:

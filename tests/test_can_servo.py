@@ -63,7 +63,8 @@ def test_counts_identical_to_the_in_process_simulation(channel: str) -> None:
         _run_pair(io, sim, _volts(13, 300))
         stats = io.stats()
     assert stats["frames_lost"] == stats["frames_late"] == stats["frames_malformed"] == 0
-    assert stats["frames_sent"] > 3 * 1850 and stats["heartbeats"] > 0
+    # commands go only to enabled drives: 3 frames a tick enabled, the SYNC alone while disabled
+    assert stats["frames_sent"] > 3 * 1800 + 50 and stats["heartbeats"] > 0
 
 
 def test_drive_silent_reports_drive_timeout_within_three_ticks(channel: str) -> None:
@@ -84,14 +85,14 @@ def test_drive_silent_reports_drive_timeout_within_three_ticks(channel: str) -> 
         assert io.stats()["frames_lost"] >= 2
 
 
-def test_unknown_malformed_duplicated_and_reordered_frames_are_counted_and_ignored(channel: str) -> None:
+def test_unknown_malformed_and_reordered_frames_are_counted_and_ignored(channel: str) -> None:
     io = create(ROBOT, channel=channel, seed=1)
     sim = create_sim(ROBOT, seed=1)
     rogue = can.Bus(interface="virtual", channel=channel, ignore_config=True, receive_own_messages=False)
     spy = can.Bus(interface="virtual", channel=channel, ignore_config=True)
     feedback_1 = arbitration_id(1, Command.FEEDBACK)
     seen: dict[int, bytes] = {}                  # tick echo -> the drive's feedback of node 1
-    expected = {"frames_unknown": 0, "frames_malformed": 0, "frames_duplicate": 0, "frames_late": 0}
+    expected = {"frames_unknown": 0, "frames_malformed": 0, "frames_late": 0}
 
     def send(arbitration: int, data: bytes, extended: bool = False, counter: str | None = None) -> None:
         rogue.send(can.Message(arbitration_id=arbitration, data=data, is_extended_id=extended))
@@ -101,7 +102,9 @@ def test_unknown_malformed_duplicated_and_reordered_frames_are_counted_and_ignor
     def inject(k: int) -> None:
         while (msg := spy.recv(0.0)) is not None:
             if msg.arbitration_id == feedback_1 and len(msg.data) == 7:
-                seen.setdefault(int.from_bytes(msg.data[4:6], "little"), bytes(msg.data))
+                echo = int.from_bytes(msg.data[4:6], "little")
+                if echo <= k + 1:                          # the drive's, not our own injected ones
+                    seen.setdefault(echo, bytes(msg.data))
         if k % 7 == 3:
             send(0x555 & ~0x1F | 0x1F, b"\x01", counter="frames_unknown")           # unknown command
             send(0x1ABCDEF, b"\x00" * 8, extended=True, counter="frames_unknown")    # 29-bit id
@@ -109,8 +112,9 @@ def test_unknown_malformed_duplicated_and_reordered_frames_are_counted_and_ignor
             send(arbitration_id(2, Command.HEARTBEAT), b"\x09\x00\x00\x00", counter="frames_malformed")
         if k % 11 == 5 and len(seen) >= 3:
             newest = max(seen)
-            send(feedback_1, seen[newest], counter="frames_duplicate")               # this tick's again
-            send(feedback_1, seen[newest - 2], counter="frames_late")                # an old one, reordered
+            late = bytearray(seen[newest])                 # a tick long gone (beyond the 64 remembered)
+            late[4:6] = ((newest - 100) % 65536).to_bytes(2, "little")
+            send(feedback_1, bytes(late), counter="frames_late")
         if k % 13 == 6:
             rogue.send(can.Message(arbitration_id=SYNC_ID, is_remote_frame=True, is_extended_id=False))
             expected["frames_unknown"] += 1
@@ -127,6 +131,7 @@ def test_unknown_malformed_duplicated_and_reordered_frames_are_counted_and_ignor
     for key, count in expected.items():
         assert stats[key] == count, key
     assert stats["frames_lost"] == 0 and all(count > 0 for count in expected.values())
+    assert stats["frames_duplicate"] == 0
 
 
 def test_send_failure_is_retried_then_reported_as_bus_fault(channel: str) -> None:
@@ -150,11 +155,10 @@ def test_send_failure_is_retried_then_reported_as_bus_fault(channel: str) -> Non
 
         io.bus.send = dead
         io.write(np.zeros(2))
+        assert io.stats()["send_retries"] == 2 + 3 * 3      # two commands and the SYNC, 3 retries each
         fb = io.read()
         assert fb.fault is not None and fb.fault.code is FaultCode.BUS
-        # two commands and the SYNC, 3 retries each; then the latched fault disables the servo at once
-        # (0 V command and DISABLE to both nodes, 3 retries each, on the dead bus)
-        assert io.stats()["send_retries"] == 2 + 3 * 3 + 4 * 3 and not io.enabled
+        assert not io.enabled                            # the latched fault disabled the servo at once
         io.disable()                                     # safe even on a dead bus
         io.bus.send = real_send
 

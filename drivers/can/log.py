@@ -1,33 +1,74 @@
-"""CAN traffic logging in python-can's file formats, chosen by suffix (.log candump, .asc, .blf)."""
+"""CAN traffic logging in python-can's file formats, chosen by suffix (.log candump, .asc, .blf).
+
+One clock stamps every frame, sent and received alike:
+
+* lockstep (simulated time): SYNC k is stamped ``t0 + k * period`` exactly, and every other frame
+  after the frame before it by its worst-case bit time on the configured bit rate (capped inside
+  the period, strictly increasing), so ``cantools`` and ``python -m can.player`` see the run as it
+  would happen on a bus: 1 ms SYNC spacing, 12 s of control replayed in 12 s;
+* real time: the wall clock (``time.time()``) at the moment the controller sends or handles a frame.
+"""
 from __future__ import annotations
 
 import time
 
 import can
 
+from drivers.can.busload import frame_bits
 from stack.errors import ConfigError
+
+_CAP = 0.9                  # frames after a SYNC are stamped within 90 % of the period
+_STEP_S = 1e-9              # the least spacing of two stamps (strictly increasing time)
 
 
 class CanLog:
     """Writes every frame the controller sends or receives; ``close()`` flushes (idempotent)."""
 
-    def __init__(self, path: str, channel: str) -> None:
+    def __init__(self, path: str, channel: str, *, period_s: float = 0.001, bitrate: int = 1_000_000,
+                 simulated_time: bool = True) -> None:
         try:
             self._writer = can.Logger(path)
         except (OSError, ValueError) as exc:
             raise ConfigError(f"cannot write the CAN log {path!r}: {exc}", "driver.options.log_file") from None
         self.channel = channel
+        self.simulated_time = simulated_time
+        self._period_s = period_s
+        self._bit_s = 1.0 / bitrate
+        self._t0 = float(int(time.time()))      # whole seconds: SYNC stamps stay exact multiples
+        self._base = self._t0 - period_s        # frames before SYNC 0 belong to the period before it
+        self._offset = 0.0
+        self._last = -1.0
+
+    def sync(self, tick: int) -> None:
+        """The next frame is SYNC ``tick`` (the controller's unwrapped tick count): the clock is at
+        ``tick`` periods."""
+        self._base = self._t0 + tick * self._period_s
+        self._offset = 0.0
+
+    def _stamp(self, msg: can.Message) -> float:
+        if not self.simulated_time:
+            t = time.time()
+        else:
+            t = self._base + self._offset
+            self._offset = min(self._offset + frame_bits(min(len(msg.data), 8), msg.is_extended_id) * self._bit_s,
+                               _CAP * self._period_s)
+        if t <= self._last:
+            t = self._last + _STEP_S
+        self._last = t
+        return t
 
     def sent(self, msg: can.Message) -> None:
-        copy = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+        copy = can.Message(timestamp=self._stamp(msg), arbitration_id=msg.arbitration_id,
                            is_extended_id=msg.is_extended_id, data=bytes(msg.data), channel=self.channel,
                            is_rx=False)
         self._writer.on_message_received(copy)
 
     def received(self, msg: can.Message) -> None:
-        if msg.channel is None or not isinstance(msg.channel, str):
-            msg.channel = self.channel
-        self._writer.on_message_received(msg)
+        copy = can.Message(timestamp=self._stamp(msg), arbitration_id=msg.arbitration_id,
+                           is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                           is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=bytes(msg.data),
+                           channel=self.channel, is_rx=True)
+        self._writer.on_message_received(copy)
 
     def close(self) -> None:
         if self._writer is not None:
