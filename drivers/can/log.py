@@ -10,6 +10,7 @@ One clock stamps every frame, sent and received alike:
 """
 from __future__ import annotations
 
+import math
 import time
 
 import can
@@ -18,7 +19,6 @@ from drivers.can.busload import frame_bits
 from stack.errors import ConfigError
 
 _CAP = 0.9                  # frames after a SYNC are stamped within 90 % of the period
-_STEP_S = 1e-9              # the least spacing of two stamps (strictly increasing time)
 
 
 class CanLog:
@@ -32,30 +32,36 @@ class CanLog:
             raise ConfigError(f"cannot write the CAN log {path!r}: {exc}", "driver.options.log_file") from None
         self.channel = channel
         self.simulated_time = simulated_time
-        self._period_s = period_s
-        self._bit_s = 1.0 / bitrate
-        self._t0 = float(int(time.time()))      # whole seconds: SYNC stamps stay exact multiples
-        self._base = self._t0 - period_s        # frames before SYNC 0 belong to the period before it
-        self._offset = 0.0
+        # simulated time in whole microseconds (candump's resolution), as integers: no rounding drift
+        self._period_us = max(1, int(round(period_s * 1e6)))
+        self._us_per_bit = 1e6 / bitrate
+        self._t0_us = int(time.time()) * 1_000_000    # whole seconds: SYNC stamps stay exact multiples
+        self._base_us = self._t0_us - self._period_us  # frames before SYNC 0 belong to the period before
+        self._offset_us = 0
+        self._last_us = -1
         self._last = -1.0
 
     def sync(self, tick: int) -> None:
         """The next frame is SYNC ``tick`` (the controller's unwrapped tick count): the clock is at
         ``tick`` periods."""
-        self._base = self._t0 + tick * self._period_s
-        self._offset = 0.0
+        self._base_us = self._t0_us + tick * self._period_us
+        self._offset_us = 0
 
     def _stamp(self, msg: can.Message) -> float:
         if not self.simulated_time:
             t = time.time()
-        else:
-            t = self._base + self._offset
-            self._offset = min(self._offset + frame_bits(min(len(msg.data), 8), msg.is_extended_id) * self._bit_s,
-                               _CAP * self._period_s)
-        if t <= self._last:
-            t = self._last + _STEP_S
-        self._last = t
-        return t
+            if t <= self._last:
+                t = self._last + 1e-6
+            self._last = t
+            return t
+        us = self._base_us + self._offset_us
+        bits = frame_bits(min(len(msg.data), 8), msg.is_extended_id)
+        self._offset_us = min(self._offset_us + int(math.ceil(bits * self._us_per_bit)),
+                              int(_CAP * self._period_us))
+        if us <= self._last_us:
+            us = self._last_us + 1
+        self._last_us = us
+        return us / 1_000_000
 
     def sent(self, msg: can.Message) -> None:
         copy = can.Message(timestamp=self._stamp(msg), arbitration_id=msg.arbitration_id,
