@@ -13,7 +13,7 @@ driver:
     node_ids: [1, 2]
     simulated_drive: false        # the drive is `servostack drive configs/vcan.yaml`
     feedback_timeout_s: 0.02      # a separate process answers: allow for scheduling
-    missed_ticks_fault: 2
+    missed_ticks_fault: 3         # 1 or 2 lost FEEDBACKs tolerated (predicted), the 3rd is DRIVE_TIMEOUT
     presence_timeout_s: 2.0
     watchdog_s: 0.05
     watchdog_max_s: 0.1

@@ -12,7 +12,7 @@ driver:
     node_ids: [1, 2]              # drive node per joint: ids node << 5 | command
     simulated_drive: true         # run the simulated drive in process
     feedback_timeout_s: 0.002     # feedback deadline per tick
-    missed_ticks_fault: 2         # ticks without feedback before DRIVE_TIMEOUT
+    missed_ticks_fault: 3         # consecutive stale ticks of a joint before DRIVE_TIMEOUT
     presence_timeout_s: 1.0       # heartbeat wait at open
     watchdog_s: 0.05              # drive command watchdog set at enable...
     watchdog_max_s: 0.1           # ...and read back: enable is refused if off or above this

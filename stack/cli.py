@@ -179,6 +179,8 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
     name = cfg["driver"]["name"]
     if args.can_log:
         cfg["driver"]["options"]["log_file"] = args.can_log
+    if args.realtime and name == "can":            # the simulated drive on its own thread, wall clock
+        cfg["driver"]["options"]["realtime"] = True
     out = Path(args.out) if args.out else Path("results") / cfg["name"]
     from stack.cli_tools import emit_json, want_json
     from stack.progress import TrialProgress

@@ -29,6 +29,19 @@ class Optional_(Spec):
         return None if value is None else self.inner.validate(value, path, ctx)
 
 
+class TickList(Spec):
+    """A list (any length) of non-negative tick numbers; the default is empty."""
+
+    def __init__(self, doc: str = "") -> None:
+        super().__init__([], doc)
+        self.item = Number(integer=True, min=0)
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"expected a list of tick numbers, got {value!r}", path)
+        return [self.item.validate(v, f"{path}[{i}]", ctx) for i, v in enumerate(value)]
+
+
 def _check(options: dict, path: str) -> None:
     nodes = options["node_ids"]
     if len(set(nodes)) != len(nodes):
@@ -37,6 +50,10 @@ def _check(options: dict, path: str) -> None:
     if requested is not None and requested > options["watchdog_max_s"]:
         raise ConfigError(f"expected at most watchdog_max_s = {options['watchdog_max_s']}, got {requested}",
                           f"{path}.watchdog_s")
+    limits = options["drive_position_limits_deg"]
+    for j, (lo, hi) in enumerate(limits or []):
+        if not lo < hi:
+            raise ConfigError(f"expected low < high, got [{lo}, {hi}]", f"{path}.drive_position_limits_deg[{j}]")
     log_file = options["log_file"]
     if log_file is not None and not log_file.lower().endswith(LOG_SUFFIXES):
         raise ConfigError(f"expected a file name ending in {', '.join(LOG_SUFFIXES)}, got {log_file!r}",
@@ -50,7 +67,7 @@ OPTIONS = Mapping({
     "node_ids": Vector(Number(integer=True, min=MIN_NODE, max=MAX_NODE), "joints",
                        lambda ctx: list(range(1, ctx["joints"] + 1)), doc="drive node id per joint"),
     "feedback_timeout_s": Number(0.002, positive=True, max=10.0, doc="feedback deadline per tick"),
-    "missed_ticks_fault": Number(2, integer=True, min=1, max=3,
+    "missed_ticks_fault": Number(3, integer=True, min=1, max=3,
                                  doc="consecutive ticks without a joint's feedback before DRIVE_TIMEOUT "
                                      "(the ServoIO base class's stale-tick rule, per joint)"),
     "presence_timeout_s": Number(1.0, positive=True, max=60.0, doc="heartbeat wait at open"),
@@ -78,6 +95,8 @@ OPTIONS = Mapping({
     "drive_silent_after_s": Optional_(Number(min=0.0),
                                       doc="fault injection: the in-process drive falls silent after this "
                                           "much simulated time"),
+    "drive_drop_feedback_ticks": TickList(doc="fault injection: the in-process drive sends no FEEDBACK for "
+                                            "these ticks (SYNC numbers, unwrapped)"),
     **SIM_OPTIONS.fields,          # substeps, noise_counts, seed, initial_deg of the simulated plant
 }, check=_check)
 

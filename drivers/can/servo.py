@@ -162,6 +162,7 @@ class CanServoIO(ServoIO):
         realtime = opts["realtime"]
         self.drive = drive_from_options(self.robot, drive_bus, opts, wall_clock=realtime,
                                         silent_after_s=opts["drive_silent_after_s"])
+        self.drive.drop_feedback = set(opts["drive_drop_feedback_ticks"])
         if realtime:
             self._drive_thread = DriveThread(self.drive)
             self._drive_thread.start()
