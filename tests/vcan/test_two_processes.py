@@ -140,7 +140,7 @@ def test_killing_the_controller_trips_the_drive_watchdog_to_zero_volts(
 
     def watchdog_heartbeat(msg: can.Message) -> bool:
         node, command = split_id(msg.arbitration_id)
-        if command == Command.HEARTBEAT and node in node_ids and len(msg.data) == 4 \
+        if command == Command.HEARTBEAT and node in node_ids and len(msg.data) == 6 \
                 and msg.data[0] == STATE_FAULT and msg.data[1] == WATCHDOG_FAULT:
             tripped.add(node)
         return tripped == set(node_ids)
