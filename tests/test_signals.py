@@ -61,7 +61,7 @@ def test_sigterm_over_can_leaves_the_drives_disabled_at_zero_volts(tmp_path):
     last_disable = {node: max(i for i, a in enumerate(ids) if a == node << 5 | Command.DISABLE) for node in (1, 2)}
     for node, at in last_disable.items():
         commands = [frames[i] for i, a in enumerate(ids) if a == node << 5 | Command.COMMAND and i > at - 4]
-        assert commands and commands[-1].split("#")[1] == "0000"     # 0 V, then DISABLE
+        assert commands and commands[-1].split("#")[1][:4] == "0000"  # 0 V (DacCounts), then DISABLE
         assert not any(a == node << 5 | Command.ENABLE for a in ids[at:])
 
 
