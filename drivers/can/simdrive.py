@@ -4,7 +4,7 @@ One :class:`SimulatedDrive` answers for every joint (the arm is coupled, so ther
 joint on its own node id.  Physics advance one period per SYNC (lost SYNCs, up to 16, are made up
 from the tick numbers; a bigger jump resynchronizes without stepping), so a CAN run is as
 deterministic as the in-process simulation and returns exactly the same counts: the same
-:class:`AdeptPlant`, and the D/A counts turned back into volts with the same arithmetic as
+:class:`SimPlant`, and the D/A counts turned back into volts with the same arithmetic as
 ``drivers.dac.quantize_to_volts``.
 
 Three ways to run it:
@@ -48,7 +48,7 @@ from drivers.can.protocol import (ANY_LENGTH_COMMANDS, DLC, ESTOP_ALL_ID, MAX_SY
                                   TICK_MODULUS, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS, Cause, Command,
                                   DriveState, WatchdogResult, arbitration_id, status_byte)
 from drivers.dac import DacQuantizer
-from drivers.sim.plant import AdeptPlant
+from drivers.sim.plant import SimPlant
 from stack.encoder import EncoderDecoder
 from stack.errors import ConfigError
 from stack.servoio import FaultCode
@@ -92,7 +92,7 @@ class SimulatedDrive:
         self.node_ids = list(node_ids)
         self.wall_clock = wall_clock
         try:
-            self.plant = AdeptPlant(robot, substeps, noise_counts, seed, initial_deg)
+            self.plant = SimPlant(robot, substeps, noise_counts, seed, initial_deg)
         except ValueError as exc:
             raise ConfigError(str(exc), "driver.options.substeps") from None
         self.period_s = self.plant.period_s
