@@ -74,15 +74,17 @@ def test_drive_silent_reports_drive_timeout_within_three_ticks(channel: str) -> 
         for _ in range(20):
             assert io.read().fault is None
             io.write(np.array([1.0, -1.0]))
-        io.drive.mute = True
-        for silent_ticks in range(1, 4):
+        assert io.read().fault is None
+        io.drive.mute = True                       # from the next SYNC on, no answer
+        for silent_ticks in range(1, 5):
+            io.write(np.array([1.0, -1.0]))
             fb = io.read()
             if fb.fault is not None:
                 break
-            io.write(np.array([1.0, -1.0]))
+            assert not fb.fresh.any()              # stale, counts held: never presented as fresh
         assert fb.fault is not None and fb.fault.code is FaultCode.DRIVE_TIMEOUT
-        assert silent_ticks <= 3
-        assert io.stats()["frames_lost"] >= 2
+        assert silent_ticks == 3                   # missed_ticks_fault: 1 or 2 stale ticks are tolerated
+        assert io.stats()["frames_lost"] == 2 * 3
 
 
 def test_unknown_malformed_and_reordered_frames_are_counted_and_ignored(channel: str) -> None:

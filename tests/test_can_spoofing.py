@@ -55,6 +55,7 @@ def run(io, ticks: int, volts=(0.5, -0.5), inject=None, at: int = 50) -> tuple[i
         fb = io.read()
         if fb.fault is not None:
             assert k >= at, f"fault before the injection at tick {k}: {fb.fault}"
+            print(f"\n  detected {k - at} ticks after the injection: {fb.fault}")
             return k - at, fb.fault
         io.write(u)
     return None, None
