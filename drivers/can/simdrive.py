@@ -184,8 +184,9 @@ class SimulatedDrive:
         recv = self.bus.recv
         while not stop.is_set():
             msg = recv(poll_s)
-            if msg is not None:
-                self.handle(msg)
+            while msg is not None:        # everything already received first: a stall of this
+                self.handle(msg)          # process must not look like a silent controller
+                msg = recv(0.0)
             self.check_clocks(time.monotonic())
 
     def check_clocks(self, now: float) -> None:

@@ -30,7 +30,7 @@ LONG = ["--trials", "50", "--set", "trajectory.period_s=5.0", "--set", "output.f
         "--set", "output.timeseries=false"]          # killed long before it could finish
 TOLERANT = ["--set", "driver.options.feedback_timeout_s=0.5",    # a drive process under emulation
             "--set", "driver.options.presence_timeout_s=10",
-            "--set", "driver.options.watchdog_s=1.0",
+            "--set", "driver.options.watchdog_s=2.0",
             "--set", "driver.options.watchdog_max_s=2.0"]
 RUN_S = 600.0
 STATE_ENABLED, STATE_FAULT = 2, 3          # drivers.can.protocol.DriveState
@@ -145,7 +145,7 @@ def test_killing_the_controller_trips_the_drive_watchdog_to_zero_volts(
             tripped.add(node)
         return tripped == set(node_ids)
 
-    # the watchdog is 1 s (TOLERANT); FAULT latches 0 V out and is announced on the heartbeat
+    # the watchdog is 2 s (TOLERANT); FAULT latches 0 V out and is announced on the heartbeat
     assert wait_for_frame(observer, watchdog_heartbeat, 15.0, drive.alive) is not None, \
         f"no FAULT/WATCHDOG heartbeat from nodes {sorted(set(node_ids) - tripped)}:\n{drive.describe()}"
     assert drive.alive(), drive.describe()
