@@ -208,6 +208,8 @@ def one_run(backend: str, kind: str, seed: int, cfgs: dict, work: Path) -> Outco
     rng = np.random.default_rng(seed)
     cfg = json.loads(json.dumps(cfgs[backend]))
     start = int(rng.integers(20, TICKS - 200))
+    if kind == "reverse":          # a reversed motor needs up to ~0.3 s to trip the following error
+        start = int(rng.integers(20, TICKS - 1000))
     out = work / f"{backend}-{kind}-{seed}"
     robot = cfg["robot"]
     if backend == "can":
