@@ -1,6 +1,7 @@
 """Turn one pytest run of the vcan tier into the tier's verdict and exit status.
 
-Usage: ``python verdict.py PYTEST_STATUS JUNIT_XML [--strict]``.  Prints one line and exits with:
+Usage: ``python verdict.py PYTEST_STATUS JUNIT_XML [--strict] [--tier NAME]`` (NAME: vcan, the
+default, or comedi: the tier the line names).  Prints one line and exits with:
 pytest's own status when tests ran; 78 when pytest collected nothing, or skipped every test
 (or, with ``--strict``, skipped any test) -- a tier that tested nothing must never read as a pass.
 """
@@ -24,28 +25,30 @@ def counts(junit_path: Path) -> dict[str, int]:
     return totals
 
 
-def verdict(pytest_status: int, junit_path: Path, strict: bool) -> tuple[int, str]:
+def verdict(pytest_status: int, junit_path: Path, strict: bool, tier: str = "vcan") -> tuple[int, str]:
     """Return (exit status, one-line message) for the tier."""
     if not junit_path.exists():
         if pytest_status == 0:
-            return NOTHING_TESTED, "vcan tier: DID NOT RUN (pytest wrote no report)"
-        return pytest_status, f"vcan tier: FAILED (pytest exit status {pytest_status}, no report)"
+            return NOTHING_TESTED, f"{tier} tier: DID NOT RUN (pytest wrote no report)"
+        return pytest_status, f"{tier} tier: FAILED (pytest exit status {pytest_status}, no report)"
     c = counts(junit_path)
     ran = c["tests"] - c["skipped"]
     tally = f"{ran} run, {c['skipped']} skipped, {c['failures']} failed, {c['errors']} errors"
     if pytest_status == 5 or c["tests"] == 0:
-        return NOTHING_TESTED, "vcan tier: DID NOT RUN (pytest collected no vcan tests)"
+        return NOTHING_TESTED, f"{tier} tier: DID NOT RUN (pytest collected no {tier} tests)"
     if pytest_status == 0 and ran == 0:
-        return NOTHING_TESTED, f"vcan tier: DID NOT RUN (every test was skipped: {tally})"
+        return NOTHING_TESTED, f"{tier} tier: DID NOT RUN (every test was skipped: {tally})"
     if pytest_status == 0 and strict and c["skipped"]:
-        return NOTHING_TESTED, f"vcan tier: FAILED under --strict (tests were skipped: {tally})"
+        return NOTHING_TESTED, f"{tier} tier: FAILED under --strict (tests were skipped: {tally})"
     if pytest_status == 0:
-        return 0, f"vcan tier: PASSED ({tally})"
-    return pytest_status, f"vcan tier: FAILED (pytest exit status {pytest_status}: {tally})"
+        return 0, f"{tier} tier: PASSED ({tally})"
+    return pytest_status, f"{tier} tier: FAILED (pytest exit status {pytest_status}: {tally})"
 
 
 def main(argv: list[str]) -> int:
-    status, message = verdict(int(argv[0]), Path(argv[1]), "--strict" in argv[2:])
+    rest = argv[2:]
+    tier = rest[rest.index("--tier") + 1] if "--tier" in rest[:-1] else "vcan"
+    status, message = verdict(int(argv[0]), Path(argv[1]), "--strict" in rest, tier)
     print(message, flush=True)
     return status
 
