@@ -5,7 +5,7 @@ AI and an AO subdevice, AO channel k reads back on AI channel k), ``encoder: {so
 loopback_fixture}`` makes the chain core → driver → comedilib → kernel → read-back → plant real:
 after every D/A write the fixture reads each joint's voltage back through the card's analog input
 (``comedi_data_read`` + ``comedi_to_phys``), holds it for one period on the simulated AdeptOne
-(``drivers/sim/plant.py``, eqs. (1)-(3)) and returns the plant's encoder counts.  Time is the plant's
+(``drivers/sim/plant.py``: ``SimPlant``, eqs. (1)-(3)) and returns the plant's encoder counts.  Time is the plant's
 (simulated: one period per write), so a run is deterministic and comparable with ``--driver sim``.
 
 Every tick the read-back is compared with the command: more than ``max_readback_error_lsb`` LSBs
@@ -21,7 +21,7 @@ from drivers.comedi import lib as comedi
 from drivers.comedi.convert import ChannelTable
 from drivers.comedi.lib import ComediError, Comedilib
 from drivers.comedi.source import EncoderSource
-from drivers.sim.plant import AdeptPlant
+from drivers.sim.plant import SimPlant
 from stack.errors import ConfigError, DriveError
 from stack.servoio import Fault, FaultCode, Feedback
 
@@ -34,7 +34,7 @@ class LoopbackFixture(EncoderSource):
         self.path = device
         self.channels = list(options["ai_channels"] or ao_channels)
         try:
-            self.plant = AdeptPlant(robot, options["substeps"], options["noise_counts"], options["seed"],
+            self.plant = SimPlant(robot, options["substeps"], options["noise_counts"], options["seed"],
                                     options["initial_deg"])
         except ValueError as exc:
             raise ConfigError(str(exc), "driver.options.encoder.substeps") from None
