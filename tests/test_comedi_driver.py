@@ -28,7 +28,8 @@ CFG = load_config(CONFIG)
 ROBOT, OPTIONS = CFG["robot"], CFG["driver"]["options"]
 LSB = 20.0 / 0xFFFF
 ZERO_CODE = 32768                       # comedi_from_phys(0 V) on 16 bits over ±10 V
-SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.2", "--set", "trials.lead_in_periods=0",
+SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.lead_in_periods=0",
+         "--set", "trajectory.amplitude_deg=[4.5,3.0]",
          "--set", "output.figures=false", "--set", "output.timeseries=false", "--quiet"]
 
 
@@ -76,7 +77,7 @@ def test_missing_device_exits_3_with_a_clear_message(fake: FakeComedilib, tmp_pa
     ("driver.options.ao.ranges=[0,3]", ["no range 3", "driver.options.ao.ranges[1]"]),
     ("driver.options.ao.channels=[0,8]", ["8 channels, no channel 8", "driver.options.ao.channels[1]"]),
     ("driver.options.encoder.ai_channels=[0,9]", ["no channel 9", "ai_channels[1]"]),
-    ("driver.options.encoder.source=counter", ["no counter subdevice for joint 1"]),
+    ("driver.options.encoder={source: counter}", ["no counter subdevice for joint 1", "loopback_fixture"]),
 ])
 def test_missing_subdevice_channel_or_range_exits_3(fake: FakeComedilib, tmp_path: Path,
                                                     capsys: pytest.CaptureFixture, setting: str,
@@ -155,7 +156,8 @@ def test_no_code_beyond_the_voltage_limit_ever_reaches_the_device(limit: float) 
             io.write(volts)
             io.read()
         io.write(np.array([1e9, -1e9]))
-        io._write(np.array([50.0, -50.0]))    # past the base class's clip: the driver's own code check
+        beyond = min(1.4 * limit, 9.99)       # inside the device's range, beyond the limit (if it can be)
+        io._write(np.array([beyond, -beyond]))  # past the base class's clip: the driver's own code check
     volts_out = [to_phys(code, -10.0, 10.0, 0xFFFF) for sub, _, code in fake.writes if sub == 1]
     assert max(volts_out) <= limit and min(volts_out) >= -limit
     assert max(volts_out) > limit - LSB and min(volts_out) < -limit + LSB     # the limit is reachable
@@ -186,7 +188,7 @@ def test_a_device_that_vanishes_mid_run_faults_and_stops_safely(monkeypatch: pyt
     summary = json.loads((tmp_path / "summary.json").read_text())
     faults = summary["faults"]
     assert faults and faults[0]["code"] == "bus" and "No such device" in faults[0]["detail"], faults
-    assert summary["trials"][0]["ticks"] < 200
+    assert summary["trials"][0]["ticks"] < 100
     assert fake.opened == 0                    # closed after the safe stop, no exception escaped
 
 
