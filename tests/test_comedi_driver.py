@@ -224,7 +224,7 @@ def test_counters_are_put_in_quadrature_x4_hardware_up_down_and_read_every_tick(
     modes = [(sub, data) for sub, data in fake.configs if data[0] == comedi_lib.INSN_CONFIG_SET_COUNTER_MODE]
     assert modes == [(2, [4097, (3 << 16) | (2 << 24)]), (3, [4097, (3 << 16) | (2 << 24)])]
     other = [data for sub, data in fake.configs if sub == 2 and data[0] == comedi_lib.INSN_CONFIG_SET_OTHER_SRC]
-    assert other == [[2005, 0, 0xB + 8], [2005, 1, 0xB + 10]]       # A on PFI8, B on PFI10
+    assert other == [[2005, 0, 0x1 + 8], [2005, 1, 0xB + 10]]       # A on PFI8, B on PFI10 (comedi.h)
     assert [data[0] for sub, data in fake.configs if sub == 3][-1] == comedi_lib.INSN_CONFIG_ARM
     fake.subdevices[2].values[0] = 123
     fake.subdevices[3].values[0] = (1 << 32) - 5                   # wrapped below zero
