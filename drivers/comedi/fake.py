@@ -1,7 +1,7 @@
 """A Python stand-in for comedilib (the methods of :class:`drivers.comedi.lib.Comedilib`), for tests.
 
 By default it looks like the kernel's ``comedi_test`` device: subdevice 0 analog input and
-subdevice 1 analog output, 8 channels each, 16 bits, AI ranges ±10 V and ±5 V, AO range ±10 V, and
+subdevice 1 analog output, 8 channels each, 16 bits, ranges ±10 V and ±5 V (both), and
 AO channel k reads back on AI channel k.  Counter subdevices can be added (``counters=2``: NI-style,
 32 bits, 3 channels).  It keeps every code written (``writes``), every configuration instruction
 (``configs``), and :meth:`vanish` makes every later call fail with ENODEV, as a card that is
@@ -34,7 +34,7 @@ class FakeSubdevice:
 def comedi_test_subdevices(ao_ranges: list[Range] | None = None, counters: int = 0) -> list[FakeSubdevice]:
     """The subdevices of ``comedi_test`` (plus ``counters`` NI-style 32-bit counter subdevices)."""
     ai = FakeSubdevice(comedi.SUBD_AI, 8, 0xFFFF, [Range(-10.0, 10.0, 0), Range(-5.0, 5.0, 0)])
-    ao = FakeSubdevice(comedi.SUBD_AO, 8, 0xFFFF, ao_ranges or [Range(-10.0, 10.0, 0)])
+    ao = FakeSubdevice(comedi.SUBD_AO, 8, 0xFFFF, ao_ranges or [Range(-10.0, 10.0, 0), Range(-5.0, 5.0, 0)])
     return [ai, ao] + [FakeSubdevice(comedi.SUBD_COUNTER, 3, 0xFFFFFFFF, [Range(0, 1, 2)])
                        for _ in range(counters)]
 

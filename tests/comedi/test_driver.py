@@ -72,7 +72,8 @@ def test_a_range_narrower_than_the_voltage_limit_is_refused_at_open(lib) -> None
     ({"device": "/dev/comedi5"}, "/dev/comedi5 cannot be opened"),
     ({"ao": {"subdevice": 4}}, "no subdevice 4"),
     ({"ao": {"subdevice": 0}}, "not analog output"),
-    ({"ao": {"ranges": [0, 1]}}, "no range 1"),
+    ({"ao": {"ranges": [0, 2]}}, "no range 2"),
+    ({"ao": {"ranges": [0, 1]}}, r"\[-5, 5\] V, narrower than robot.volt_limit_V\[1\]"),   # range 1: ±5 V
     ({"encoder": {"source": "counter"}}, "no counter subdevice"),
 ])
 def test_missing_device_subdevice_range_or_counter_is_a_drive_error(lib, changes: dict, words: str) -> None:
