@@ -28,8 +28,9 @@ ZERO_CODE = 32768
 
 
 def run(servostack: list[str], out: Path, *extra: str, timeout: float = RUN_S) -> subprocess.CompletedProcess:
+    device = [] if "sim" in extra else ["--set", f"driver.options.device={DEVICE}"]   # sim: no such option
     return subprocess.run([*servostack, "run", str(CONFIG), "--out", str(out), "--set", "output.figures=false",
-                           "--set", f"driver.options.device={DEVICE}", *extra],
+                           *device, *extra],
                           capture_output=True, text=True, timeout=timeout)
 
 
