@@ -143,3 +143,20 @@ def test_a_remap_that_overflows_a_pdo_is_refused(bus_pair: tuple) -> None:
     with pytest.raises(canopen.SdoAbortedError) as err:
         pdo.save()
     assert err.value.code == 0x06040042
+
+
+def test_a_bus_busy_with_syncs_does_not_starve_the_drive_heartbeat(bus_pair: tuple) -> None:
+    """The drive serves frames and its clock in one loop: a flood of SYNCs must not stop its heartbeat."""
+    drive, network = bus_pair
+    seen: list[float] = []
+    network.subscribe(0x701, lambda can_id, data, ts: seen.append(ts))
+    for axis in drive.axes:
+        axis.node.nmt.state = "OPERATIONAL"                 # SYNCs now step the plant: real work
+    sync = can.Message(arbitration_id=0x080, is_extended_id=False, data=b"")
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        for _ in range(50):
+            network.bus.send(sync)
+        time.sleep(0)
+    assert drive.counters["syncs"] > 100
+    assert len(seen) >= 4, (len(seen), drive.counters)      # heartbeat 100 ms: ~10 in 1 s

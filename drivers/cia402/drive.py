@@ -476,8 +476,8 @@ class EmulatedDrive:
     def run(self, stop: threading.Event, poll_s: float = 0.002) -> None:
         """Serve on the wall clock until ``stop`` is set (own thread or process)."""
         while not stop.is_set():
-            self.network.poll(poll_s)
-            now = time.monotonic()
+            self.network.poll(poll_s, limit=32)        # a controller sending flat out must not starve
+            now = time.monotonic()                     # the heartbeat and the master watch
             self.network.run_clock(now)
             for axis in self.axes:
                 axis.check_master(now)

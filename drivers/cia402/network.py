@@ -73,8 +73,9 @@ class ClockedNetwork(canopen.Network):
         for task in list(self.tasks):
             task.due(now)
 
-    def poll(self, timeout: float = 0.0) -> int:
-        """Dispatch every frame waiting on the bus (the first wait up to ``timeout``) to the
+    def poll(self, timeout: float = 0.0, limit: int = 0) -> int:
+        """Dispatch every frame waiting on the bus (the first wait up to ``timeout``; at most
+        ``limit`` frames if given, so that a busy bus cannot starve the owner's clock) to the
         subscribers, as python-canopen's notifier would; the cyclic frames registered in ``fast``
         (SYNC, PDOs: the hot path) go straight to their handler with their data."""
         handled = 0
@@ -88,6 +89,8 @@ class ClockedNetwork(canopen.Network):
                 else:
                     notify(msg.arbitration_id, msg.data, msg.timestamp)
             handled += 1
+            if handled == limit:
+                break
             msg = recv(0.0)
         return handled
 

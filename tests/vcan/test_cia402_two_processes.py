@@ -30,7 +30,8 @@ SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.l
          "--set", "output.timeseries=false"]
 LONG = ["--trials", "50", "--set", "trajectory.period_s=5.0", "--set", "output.figures=false",
         "--set", "output.timeseries=false"]
-TOLERANT = ["--set", "driver.options.feedback_timeout_s=0.5",     # processes under emulation
+TOLERANT = ["--set", "driver.options.feedback_timeout_s=5.0",     # processes under emulation: a late
+                                                                    # TPDO would be taken for the next SYNC's
             "--set", "driver.options.heartbeat_timeout_s=5.0",
             "--set", "driver.options.master_timeout_ms=2000",
             "--set", "driver.options.sdo_timeout_s=2.0",
@@ -100,6 +101,7 @@ def test_cia402_run_between_two_processes_matches_sim_within_the_quantisation_bo
     assert [t["trial"] for t in over] == [t["trial"] for t in sim] == [0, 1]
     for a, b in zip(over, sim):
         assert a["faults"] == [] and a["ticks"] == b["ticks"]
+        assert a["driver_stats"]["tpdos_missed"] == 0, a["driver_stats"]
         for j in range(2):
             assert math.isclose(a["rms_position_error_deg"][j], b["rms_position_error_deg"][j], rel_tol=0,
                                 abs_tol=bound[j]), (a["rms_position_error_deg"], b["rms_position_error_deg"], bound)
