@@ -3,6 +3,14 @@
 An entry point names a callable (a ServoIO subclass or a factory) called as
 ``factory(robot=<validated robot section>, **options)``.  The built-in ``sim`` and ``can`` drivers
 are registered exactly the way a third-party package registers its own.
+
+A factory may carry two attributes the core uses before anything is opened (``servostack check``
+validates exactly what ``run`` validates):
+
+* ``validate_options(options: dict, robot: dict) -> dict``: the options checked (errors name
+  ``driver.options.<key>``, or the robot key at fault) with their defaults filled; idempotent;
+* ``simulator``: ``True``, or ``simulator(options) -> bool``: whether the driver drives no real
+  hardware.  A driver that does not say so is treated as hardware.
 """
 from __future__ import annotations
 
@@ -33,6 +41,21 @@ def load_factory(name: str) -> Callable[..., ServoIO]:
         return eps[name].load()
     except Exception as exc:  # a broken third-party package must not give a traceback
         raise DriveError(f"driver {name!r} could not be loaded: {type(exc).__name__}: {exc}") from None
+
+
+def validate_driver_options(name: str, robot: dict, options: dict[str, Any]) -> dict[str, Any]:
+    """The named driver's options, validated by the driver (unchanged if it has no validator)."""
+    factory = load_factory(name)
+    check = getattr(factory, "validate_options", None)
+    if check is None:
+        return dict(options)
+    return dict(check(dict(options), robot))
+
+
+def driver_is_simulator(name: str, options: dict[str, Any]) -> bool:
+    """Whether the named driver (with these validated options) drives no real hardware."""
+    flag = getattr(load_factory(name), "simulator", False)
+    return bool(flag(options) if callable(flag) else flag)
 
 
 def create_driver(name: str, robot: dict, options: dict[str, Any]) -> ServoIO:

@@ -18,6 +18,7 @@ def write_json_atomic(path: str | os.PathLike, doc: Any, **dump_options: Any) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o644)            # like every results file (mkstemp creates 0600)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(doc, fh, **dump_options)
             fh.flush()

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Sequence
 
 from stack.errors import ConfigError, DriveError, ServostackError
+from stack.inputs import invocation
 from stack.servoio import Fault, FaultCode
 
 EXIT_OK, EXIT_FAULT, EXIT_BAD_INPUT, EXIT_UNAVAILABLE = 0, 1, 2, 3
@@ -51,6 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true", help="pace the loop on the clock at the period")
     run.add_argument("--can-log", metavar="FILE", help="log the CAN traffic (.log, .asc, .blf by suffix)")
     run.add_argument("--weights", metavar="FILE", help="resume learning from a weights file")
+    run.add_argument("--accept-weights-mismatch", action="store_true",
+                     help="load --weights trained with another robot or controller anyway")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.add_argument("--live", nargs="?", const="127.0.0.1:0", metavar="HOST:PORT",
                      help="serve a live view of the loop on HOST:PORT (default 127.0.0.1, any free port)")
@@ -58,6 +61,7 @@ def _parser() -> argparse.ArgumentParser:
     check = sub.add_parser("check", help="validate a config and print it resolved")
     check.add_argument("config")
     check.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
+    check.add_argument("--driver", help="validate for this driver, as run --driver does")
 
     drive = sub.add_parser("drive", help="run a simulated drive on a CAN bus")
     drive.add_argument("config")
@@ -102,14 +106,9 @@ def _floats(text: str) -> list[float]:
 
 
 def _load(args: argparse.Namespace) -> dict:
-    """The config of the command line; ``--driver`` switches driver, whose options start empty
-    (the config's belong to the other driver) and take the command line's ``--set``."""
-    from stack.config import load_config
-    cfg = load_config(args.config, args.set)
-    driver = getattr(args, "driver", None)
-    if driver and driver != cfg["driver"]["name"]:
-        cfg = load_config(args.config, [f"driver.name={driver}", "driver.options={}", *args.set])
-    return cfg
+    """The config of the command line, through the one validation path (``stack.inputs``)."""
+    from stack.inputs import load_for
+    return load_for(args)
 
 
 def _table(summary: dict) -> str:
@@ -173,17 +172,15 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
     from stack.pacing import realtime_line
     from stack.runner import build_runner, execute
 
-    if args.trials is not None and args.trials < 0:
-        raise ConfigError(f"expected a non-negative integer, got {args.trials}", "--trials")
+    from stack.inputs import check_run_args
     cfg = _load(args)
     name = cfg["driver"]["name"]
-    if args.can_log:
-        cfg["driver"]["options"]["log_file"] = args.can_log
-    out = Path(args.out) if args.out else Path("results") / cfg["name"]
+    out = check_run_args(args, cfg)         # --trials, --weights, the memory estimate, --out: before anything runs
     from stack.cli_tools import emit_json, want_json
     from stack.progress import TrialProgress
     progress = None if args.quiet else TrialProgress()
-    runner = build_runner(cfg, realtime=args.realtime, weights=args.weights, progress=progress)
+    runner = build_runner(cfg, realtime=args.realtime, weights=args.weights, progress=progress,
+                          accept_weights_mismatch=args.accept_weights_mismatch)
     if progress is not None:
         runner.on_trial = progress.on_trial
     live = None
@@ -200,7 +197,7 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
             if load is not None:
                 progress(f"bus load {load:.1f} % of the bit rate (worst-case bit stuffing)"
                          + ("  WARNING: above 70 %" if load > 70.0 else ""))
-        summary = execute(runner, args.trials, out)
+        summary = execute(runner, args.trials, out, invocation=invocation(args))
     finally:
         if progress is not None:
             progress.close()
@@ -208,8 +205,10 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
             live.close()
     from stack.progress import realtime_text
     honest = realtime_line(summary["realtime_run"]) if "realtime_run" in summary else ""
-    text = "\n".join(x for x in (_table(summary), realtime_text(summary), honest, f"results written to {out}/")
-                     if x)
+    written = f"results written to {out}/" if summary.get("results_written") else ""
+    if not written:
+        print(f"no trial was recorded: the results in {out}/ were left as they were", file=sys.stderr)
+    text = "\n".join(x for x in (_table(summary), realtime_text(summary), honest, written) if x)
     if want_json(args):
         print(text, file=sys.stderr)
         from stack.results import _clean
@@ -225,14 +224,14 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    import yaml
+    from stack.yamlload import dump_yaml
     cfg = _load(args)
     cfg.pop("_source", None)
     from stack.cli_tools import emit_json, want_json
     if want_json(args):
         emit_json(cfg)
     else:
-        print(yaml.safe_dump(cfg, sort_keys=False, allow_unicode=True), end="")
+        print(dump_yaml(cfg), end="")
     print(f"# {args.config}: valid", file=sys.stderr)
     return EXIT_OK
 

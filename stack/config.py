@@ -5,6 +5,12 @@ merges the named files underneath, key by key.  The merged mapping is validated 
 (``stack.schema``) built from the small spec classes below; every error names the key path, the
 value and what was expected, and an unknown key is reported with the nearest valid key.
 Validation returns plain nested dicts with every default filled in.
+
+:func:`load_config` is the one validation path: ``servostack check`` and ``servostack run`` (and
+every tool) call it, and it validates everything a run would, before anything is allocated: the
+bounded read of each file (``stack.limits``, ``stack.yamlload``), the ``extends:`` chain, the
+overrides, the schema, the driver's own options (through the driver registry), that a config
+without a ``robot`` section only runs on a simulator, and the run's memory estimate.
 """
 from __future__ import annotations
 
@@ -15,20 +21,17 @@ import json
 import logging
 import math
 import os
+import re
 from pathlib import Path
 from typing import Any, Callable, Mapping as TMapping
 
-import yaml
-
+from stack import limits
 from stack.errors import ConfigError
+from stack.yamlload import load_yaml
 
 _MISSING = object()
 log = logging.getLogger(__name__)
-
-
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+_show = limits.show          # bounded: never repr() of a whole (possibly alias-expanded) value
 
 
 class Spec:
@@ -68,6 +71,8 @@ class Number(Spec):
 
     def validate(self, value: Any, path: str, ctx: dict) -> Any:
         ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if ok and isinstance(value, int) and abs(value) > 10 ** limits.MAX_INT_DIGITS:
+            ok = False           # also bounds float(value) below (OverflowError past 1e308)
         if ok and self.integer and not (isinstance(value, int) or float(value).is_integer()):
             ok = False
         if ok and not math.isfinite(value):
@@ -94,6 +99,22 @@ class String(Spec):
     def validate(self, value: Any, path: str, ctx: dict) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"expected a string, got {_show(value)}", path)
+        if "\x00" in value:
+            raise ConfigError(f"a string must not contain a NUL byte, got {_show(value)}", path)
+        return value
+
+
+class FileName(String):
+    """A string used as a file or directory name (``name`` -> ``results/<name>``): letters, digits,
+    ``_ - .``, at most 100 characters, not starting with a dot, so it can never leave its folder."""
+
+    PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        value = super().validate(value, path, ctx)
+        if not self.PATTERN.fullmatch(value):
+            raise ConfigError("expected a plain name (letters, digits, _ - . ; not starting with a dot; "
+                              f"at most 100 characters), got {_show(value)}", path)
         return value
 
 
@@ -103,8 +124,8 @@ class Choice(Spec):
         self.choices = choices
 
     def validate(self, value: Any, path: str, ctx: dict) -> Any:
-        if value not in self.choices:
-            near = difflib.get_close_matches(str(value), self.choices, n=1)
+        if not isinstance(value, str) or value not in self.choices:
+            near = difflib.get_close_matches(value[:100], self.choices, n=1) if isinstance(value, str) else []
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise ConfigError(f"expected one of {', '.join(self.choices)}, got {_show(value)}{hint}", path)
         return value
@@ -137,7 +158,8 @@ class Vector(Spec):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"expected {n} {what}{per}, got {_show(value)}", path)
         if len(value) != n:
-            raise ConfigError(f"expected {n} {what}{per}, got {len(value)}", path)
+            sized = "; robot.joints is " + str(n) if self.length == "joints" else ""
+            raise ConfigError(f"expected {n} {what}{per}, got {len(value)}{sized}", path)
         return [self.item.validate(v, f"{path}[{i}]", ctx) for i, v in enumerate(value)]
 
 
@@ -165,10 +187,11 @@ class Mapping(Spec):
         out: dict[str, Any] = {}
         for key in value:
             if key not in self.fields:
-                near = difflib.get_close_matches(str(key), list(self.fields), n=1, cutoff=0.5)
+                name = limits.clip(key, 60)
+                near = difflib.get_close_matches(name, list(self.fields), n=1, cutoff=0.5)
                 hint = f" (did you mean {near[0]!r}?)" if near else ""
                 valid = "" if hint else f"; valid keys: {', '.join(self.fields)}"
-                raise ConfigError(f"unknown key{hint}{valid}", _join(path, key))
+                raise ConfigError(f"unknown key{hint}{valid}", _join(path, name))
         for key, spec in self.fields.items():
             sub = _join(path, key)
             out[key] = spec.validate(value[key], sub, ctx) if key in value else spec.fill_default(sub, ctx)
@@ -202,23 +225,14 @@ def _join(path: str, key: Any) -> str:
 
 
 def _read_yaml(path: Path, key: str) -> dict:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"file not found: {path}", key) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read {path}: {exc}", key) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(f"{path}: {problem}{where}", key) from None
+    """One config file: bounded read (a regular file under the size cap), bounded YAML 1.2 parse."""
+    data = load_yaml(limits.read_bounded(path, key, limits.MAX_CONFIG_BYTES, "config file"),
+                     key=key, source=limits.show_path(path))
     if data is None:
-        data = {}
+        raise ConfigError(f"{limits.show_path(path)}: the file is empty (a config is a YAML mapping)", key)
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}", key)
+        raise ConfigError(f"{limits.show_path(path)}: expected a mapping at the top level, got "
+                          f"{type(data).__name__}", key)
     return data
 
 
@@ -261,20 +275,26 @@ def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = 
     ``path`` (and every ``extends:`` entry, relative to the file that names it) may also be the
     name of a shipped config (``paper_simulation``: ``stack.catalog``)."""
     from stack.catalog import lookup, resolve
-    path = resolve(path, _key).resolve()
+    path = resolve(limits.check_path(path, _key), _key).resolve()
     if path in _seen:
-        raise ConfigError(f"circular extends: {' -> '.join(p.name for p in _seen + (path,))}", "extends")
+        chain = " -> ".join(limits.clip(p.name, 30) for p in (_seen + (path,))[-4:])
+        raise ConfigError(f"circular extends: {chain}", "extends")
+    if len(_seen) >= limits.MAX_EXTENDS_DEPTH:
+        raise ConfigError(f"a chain of more than {limits.MAX_EXTENDS_DEPTH} files (at {limits.clip(path.name, 40)})",
+                          "extends")
     data = _read_yaml(path, _key)
     _resolve_paths(data, path.parent)
     log.debug("config file %s", path)
     parents = data.pop("extends", [])
     if isinstance(parents, str):
         parents = [parents]
-    if not isinstance(parents, list) or not all(isinstance(p, str) for p in parents):
+    if not isinstance(parents, list) or not all(isinstance(p, str) and p for p in parents):
         raise ConfigError(f"expected a file name or a list of them, got {_show(parents)}", "extends")
+    if len(parents) > limits.MAX_EXTENDS_DEPTH:
+        raise ConfigError(f"expected at most {limits.MAX_EXTENDS_DEPTH} files, got {len(parents)}", "extends")
     merged: dict = {}
     for parent in parents:
-        local = path.parent / parent
+        local = path.parent / limits.check_path(parent, "extends")
         shipped = None if local.exists() else lookup(parent)
         merged = merge(merged, load_raw(shipped or local, _seen + (path,), "extends"))
     return merge(merged, data)
@@ -282,16 +302,13 @@ def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``dotted.key=VALUE`` (VALUE read as YAML) from ``--set``."""
-    if "=" not in text:
-        raise ConfigError(f"expected dotted.key=VALUE, got {text!r}", "--set")
+    if not isinstance(text, str) or "=" not in text:
+        raise ConfigError(f"expected dotted.key=VALUE, got {_show(text)}", "--set")
     key, _, raw = text.partition("=")
     key = key.strip()
-    if not key or any(not part for part in key.split(".")):
-        raise ConfigError(f"expected dotted.key=VALUE, got {text!r}", "--set")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError:
-        raise ConfigError(f"cannot read the value {raw!r}", key) from None
+    if not key or any(not part for part in key.split(".")) or "\x00" in key or len(key) > 200:
+        raise ConfigError(f"expected dotted.key=VALUE, got {_show(text)}", "--set")
+    value = load_yaml(raw, key=key, source=f"--set {limits.clip(key, 40)}", prefix=key)
     return key.split("."), value
 
 
@@ -311,14 +328,44 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return out
 
 
-def load_config(path: str | os.PathLike, overrides: list[str] | None = None) -> dict:
-    """Load, merge, override and validate a config; returns the resolved config (plain dicts)."""
+def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
+                driver: str | None = None) -> dict:
+    """Load, merge, override and validate a config; returns the resolved config (plain dicts).
+
+    The one validation path of ``check`` and ``run``: the schema, the driver's options (validated
+    by the driver and stored with their defaults filled), the robot-less rule and the memory
+    estimate.  ``driver`` (``--driver``) switches to another driver, whose options start empty (the
+    config's belong to the old driver) and take the ``overrides``.
+    """
     from stack.schema import validate
 
-    raw = apply_overrides(load_raw(path), overrides or [])
+    raw = load_raw(path)
+    if driver is not None:
+        if not isinstance(driver, str) or not driver.strip():
+            raise ConfigError(f"expected a driver name, got {_show(driver)}", "--driver")
+        old = raw.get("driver", {}).get("name", "sim") if isinstance(raw.get("driver"), dict) else None
+        if driver != old:
+            raw = apply_overrides(raw, ["driver.options={}"])
+            raw["driver"]["name"] = driver
+    raw = apply_overrides(raw, overrides or [])
     cfg = validate(raw)
+    resolve_driver(cfg, robot_given=isinstance(raw, dict) and "robot" in raw)
+    limits.check_run_memory(cfg)
     cfg["_source"] = str(Path(path))
     return cfg
+
+
+def resolve_driver(cfg: dict, *, robot_given: bool = True) -> None:
+    """Validate ``driver.options`` with the driver's own validator (registry), in place; refuse a
+    config without a ``robot`` section on any driver that is not a simulator (real hardware must
+    never run with the default gains and the default model)."""
+    from drivers.registry import driver_is_simulator, validate_driver_options
+
+    name = cfg["driver"]["name"]
+    cfg["driver"]["options"] = validate_driver_options(name, cfg["robot"], cfg["driver"]["options"])
+    if not robot_given and not driver_is_simulator(name, cfg["driver"]["options"]):
+        raise ConfigError(f"the config has no robot section, and driver {name!r} is not a simulator: "
+                          "give the robot's model (e.g. extends: adeptone_xl.yaml)", "robot")
 
 
 def validate_options(spec: Mapping, options: dict, robot: dict, prefix: str = "driver.options") -> dict:

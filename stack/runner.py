@@ -45,17 +45,18 @@ def lead_in(traj: Trajectory, theta0: np.ndarray, ticks: int, period_s: float) -
 
 @dataclasses.dataclass
 class TrialRecord:
-    """One trial's outcome: its summary entry and its recorded time series."""
+    """One trial's outcome: its summary entry and its recorded time series (``None`` once it has
+    been handed to the sink and is not one of the figures' trials: memory stays flat)."""
 
     summary: dict
-    record: np.ndarray
+    record: np.ndarray | None
 
 
 class TrialRunner:
     """Runs the trials of one experiment on one ServoIO and collects their results."""
 
     def __init__(self, cfg: dict, io: ServoIO, *, realtime: bool = False,
-                 progress: Progress | None = None) -> None:
+                 progress: Progress | None = None, sink: Callable[[TrialRecord], None] | None = None) -> None:
         self.cfg = cfg
         self.io = io
         self.loop = ControlLoop(cfg, io)
@@ -74,6 +75,10 @@ class TrialRunner:
         self.lead_in_pacing: dict | None = None
         self.pacer: DeadlinePacer | None = None
         self.on_trial: Callable[[int, int, dict], None] | None = None   # after each trial: (k, N, summary)
+        self.sink = sink                  # called as each trial ends (results.write_trial)
+        self.weights_mismatch: str | None = None
+        self.weights_unverified: str | None = None
+        self.invocation: dict | None = None
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
         """The run's one pacer (real time only), sized for the whole run on first use."""
@@ -115,7 +120,7 @@ class TrialRunner:
             if learning and seg.ticks:
                 self.trials_learned += 1
             rec = self._summarise(trial, learning, seg)
-            self.trials.append(rec)
+            self._keep(rec)
             log.info("trial %d done: %d ticks in %.3f s wall, rms error %s deg", trial, seg.ticks, seg.wall_s,
                      rec.summary["rms_position_error_deg"])
             if self.on_trial is not None:      # k/N, ETA (stack.progress)
@@ -127,6 +132,19 @@ class TrialRunner:
                 break
             ctl.end_trial(trial < learning_trials and not loop.learning_frozen)
         return self.trials
+
+    def _keep(self, rec: TrialRecord) -> None:
+        """Hand the trial to the sink; keep its record only while the figures may need it
+        (trials 0 and 1, and the latest), so memory stays flat with the number of trials."""
+        if self.sink is not None:
+            self.sink(rec)
+        if len(self.trials) > 2:
+            self.trials[-1].record = None
+        self.trials.append(rec)
+
+    def figure_trials(self) -> list[TrialRecord]:
+        """The trials whose records are kept for the figures: 0, 1 and the last."""
+        return [t for t in self.trials if t.record is not None]
 
     def _summarise(self, trial: int, learning: bool, seg: SegmentResult) -> TrialRecord:
         n = self.loop.n
@@ -155,33 +173,65 @@ class TrialRunner:
             out["lead_in_realtime"] = self.lead_in_pacing
         if self.pacer is not None:
             out["realtime_run"] = self.pacer.report()
+        from stack import __version__
+        out["servostack_version"] = __version__
+        out["driver_options"] = self.cfg["driver"]["options"]
+        out["resolved_config"] = {k: v for k, v in self.cfg.items() if not k.startswith("_")}
+        if self.invocation is not None:
+            out["overrides"] = self.invocation["overrides"]
+            out["invocation"] = self.invocation
+        if self.weights_mismatch is not None:
+            out["weights_mismatch_accepted"] = self.weights_mismatch
+        if self.weights_unverified is not None:
+            out["weights_unverified"] = self.weights_unverified
         return out
 
 
 def build_runner(cfg: dict, io: ServoIO | None = None, *, realtime: bool = False,
-                 weights: Path | str | None = None,
-                 progress: Progress | None = None) -> TrialRunner:
+                 weights: Path | str | None = None, progress: Progress | None = None,
+                 accept_weights_mismatch: bool = False) -> TrialRunner:
     """Create the driver (by name, through the registry) and the trial runner; load resumed weights."""
     from drivers.registry import create_driver
     from stack import results
 
     if io is None:
         io = create_driver(cfg["driver"]["name"], cfg["robot"], dict(cfg["driver"]["options"]))
-    runner = TrialRunner(cfg, io, realtime=realtime, progress=progress)
-    if weights is not None:
-        results.resume_weights(runner, weights)
+    try:
+        runner = TrialRunner(cfg, io, realtime=realtime, progress=progress)
+        if weights is not None:
+            runner.weights_mismatch = results.resume_weights(runner, weights, accept_weights_mismatch)
+            if runner.weights_mismatch is not None and progress is not None:
+                progress(f"--weights: accepted although trained with another config: {runner.weights_mismatch}")
+    except BaseException:
+        io.close()
+        raise
     return runner
 
 
-def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str | None = None) -> dict:
-    """Run the trials; whatever happens, disable and close the servo and write the results."""
+def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str | None = None,
+            invocation: dict | None = None) -> dict:
+    """Run the trials; whatever happens, disable and close the servo and write the results.
+
+    Results go to ``out_dir`` as a unit (``stack.outdir``): each trial's CSV as the trial ends, the
+    rest at the end, then the whole set swapped in.  A run that recorded no trial (it failed to
+    start) never replaces existing results: it writes only into a new (or empty) folder, where its
+    summary.json says why; ``summary["results_written"]`` says whether the set was swapped in.
+    """
     from stack import results
+    from stack.limits import check_run_memory
+    from stack.outdir import ResultsDir
 
     count = runner.cfg["trials"]["count"] if trials is None else trials
     log.info("run %s: %d learning trials after trial 0, driver %s, %s", runner.cfg["name"], count,
              runner.cfg["driver"]["name"], "real time" if runner.realtime else "simulated time")
+    check_run_memory(runner.cfg, count, runner.realtime, trials_key="trials")
+    runner.invocation = invocation
+    writer = ResultsDir(out_dir) if out_dir is not None else None
+    if writer is not None:
+        runner.sink = lambda rec: results.write_trial(writer, runner.cfg, rec, runner.loop.n)
     io = runner.io
     wall0 = time.perf_counter()
+    started_ns = time.time_ns() - 100_000_000        # file times use a coarser clock
     try:
         runner.run(count)
     except BaseException as exc:       # DriveError at open, a bug: the run did not complete
@@ -195,8 +245,16 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
             io.close()
         summary = runner.summary()
         summary["run_wall_s"] = time.perf_counter() - wall0
-        if out_dir is not None:
-            results.write_results(Path(out_dir), runner, summary)
+        written = writer is not None and (bool(runner.trials) or writer.fresh())
+        if written:
+            try:
+                results.finish_results(writer, runner, summary, started_ns)
+            finally:
+                writer.discard()          # after a commit: nothing left to discard
+        elif writer is not None:
+            writer.discard()
+        summary["results_written"] = written
+        if written:
             log.info("results written to %s", out_dir)
     return summary
 

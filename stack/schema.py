@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from stack.config import (_MISSING, Any_, Bool, Choice, ConfigError, Mapping, Number, String,
-                          Tagged, Vector)
+from stack.config import (_MISSING, Any_, Bool, Choice, ConfigError, FileName, Mapping, Number,
+                          String, Tagged, Vector)
 from stack.controllers import schema as controllers_schema
 from stack.deadzone import SCHEMA as DEADZONE_SCHEMA
 from stack.robot import joint_count
@@ -179,7 +179,7 @@ DRIVER = Mapping({
 })
 
 TOP = Mapping({
-    "name": String("servostack"),
+    "name": FileName("servostack", doc="the run's name: results go to results/<name>"),
     "robot": ROBOT,
     "trajectory": TRAJECTORY,
     "controller": CONTROLLER,

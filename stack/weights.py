@@ -2,7 +2,10 @@
 
 A weights file is JSON: ``{"format": "servostack-weights", "version": 1, "servostack": ...,
 "shape": [inputs, hidden, outputs], "bias": bool, "config_hash": ..., "trials_learned": N,
-"W": [[...]], "V": [[...]], "checksum": sha256 of the weights}``.  It is written to a temporary
+"W": [[...]], "V": [[...]], "checksum": sha256 of the weights, "robot": {...}, "controller": {...}}``
+(``robot`` and ``controller``: the resolved config sections the network was trained with, so a
+resumed run can say what differs: :func:`mismatch`).  A file is read only if it is a regular file
+under ``stack.limits.MAX_WEIGHTS_BYTES``, with integers of bounded length.  It is written to a temporary
 file in the same directory, fsync'ed and renamed over the target, so a crash or a failed run never
 leaves a half-written file and never overwrites the last good one.
 """
@@ -16,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from stack import limits
 from stack.atomic import write_json_atomic
-from stack.errors import WeightsError
+from stack.errors import ConfigError, WeightsError
 
 FORMAT = "servostack-weights"
 VERSION = 1
@@ -27,17 +31,56 @@ def _checksum(W: list, V: list) -> str:
     return hashlib.sha256(json.dumps([W, V]).encode()).hexdigest()
 
 
-def save_weights(path: str | os.PathLike, W: np.ndarray, V: np.ndarray, *, shape: list[int], bias: bool,
-                 config_hash: str, trials_learned: int) -> None:
-    """Write the weights atomically (temporary file, fsync, rename)."""
+def weights_doc(W: np.ndarray, V: np.ndarray, *, shape: list[int], bias: bool, config_hash: str,
+                trials_learned: int, robot: dict | None = None, controller: dict | None = None) -> dict:
+    """The JSON document of a weights file."""
     from stack import __version__
 
-    path = Path(path)
     w, v = W.tolist(), V.tolist()
     doc = {"format": FORMAT, "version": VERSION, "servostack": __version__, "shape": list(shape),
            "bias": bool(bias), "config_hash": config_hash, "trials_learned": int(trials_learned),
            "W": w, "V": v, "checksum": _checksum(w, v)}
-    write_json_atomic(path, doc)
+    if robot is not None:
+        doc["robot"] = robot
+    if controller is not None:
+        doc["controller"] = controller
+    return doc
+
+
+def save_weights(path: str | os.PathLike, W: np.ndarray, V: np.ndarray, *, shape: list[int], bias: bool,
+                 config_hash: str, trials_learned: int, robot: dict | None = None,
+                 controller: dict | None = None) -> None:
+    """Write the weights atomically (temporary file, fsync, rename)."""
+    write_json_atomic(Path(path), weights_doc(W, V, shape=shape, bias=bias, config_hash=config_hash,
+                                              trials_learned=trials_learned, robot=robot, controller=controller))
+
+
+def read_json_bounded(path: str | os.PathLike) -> Any:
+    """The JSON document of a ``--weights`` file: a regular file under the size cap, UTF-8, with
+    integers of bounded length (WeightsError, one line, otherwise)."""
+    try:
+        data = limits.read_bounded(path, "--weights", limits.MAX_WEIGHTS_BYTES, "weights file")
+    except ConfigError as exc:
+        raise WeightsError(str(exc).split(": ", 1)[1], "--weights") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise WeightsError(f"cannot read {limits.show_path(path)}: not UTF-8 text (byte {exc.start})",
+                           "--weights") from None
+    try:
+        return json.loads(text, parse_int=_bounded_int)
+    except json.JSONDecodeError as exc:
+        raise WeightsError(f"{limits.show_path(path)}: not a weights file (truncated or corrupted JSON at line "
+                           f"{exc.lineno}, column {exc.colno})", "--weights") from None
+    except (ValueError, RecursionError) as exc:
+        raise WeightsError(f"{limits.show_path(path)}: not a weights file "
+                           f"({limits.clip(str(exc) or type(exc).__name__)})", "--weights") from None
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > limits.MAX_INT_DIGITS:
+        raise ValueError(f"an integer of {len(text)} digits")
+    return int(text)
 
 
 def _matrix(doc: dict, key: str, rows: int, cols: int, path: Path) -> np.ndarray:
@@ -56,18 +99,8 @@ def _matrix(doc: dict, key: str, rows: int, cols: int, path: Path) -> np.ndarray
 
 def load_weights(path: str | os.PathLike, *, shape: list[int], bias: bool) -> dict[str, Any]:
     """Read and check a weights file for a network of ``shape``; raises WeightsError, never a traceback."""
+    doc = read_json_bounded(path)
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise WeightsError(f"file not found: {path}", "--weights") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise WeightsError(f"cannot read {path}: {exc}", "--weights") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise WeightsError(f"{path}: not a weights file (truncated or corrupted JSON at line "
-                           f"{exc.lineno}, column {exc.colno})", "--weights") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise WeightsError(f"{path}: not a servostack weights file (field 'format')", "--weights")
     if doc.get("version") != VERSION:
@@ -85,4 +118,43 @@ def load_weights(path: str | os.PathLike, *, shape: list[int], bias: bool) -> di
     if not isinstance(trials, int) or trials < 0:
         raise WeightsError(f"{path}: field 'trials_learned' must be a non-negative integer", "--weights")
     return {"W": W, "V": V, "trials_learned": trials, "config_hash": doc.get("config_hash"),
-            "servostack": doc.get("servostack")}
+            "servostack": doc.get("servostack"), "robot": doc.get("robot"), "controller": doc.get("controller")}
+
+
+# controller keys that only set the network's initial weights: loading weights replaces them
+_IRRELEVANT = {"controller.network.seed", "controller.network.init_scale"}
+
+
+def _differences(a: Any, b: Any, path: str, out: list[str]) -> None:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in list(a) + [k for k in b if k not in a]:
+            _differences(a.get(key), b.get(key), f"{path}.{key}", out)
+    elif a != b and path not in _IRRELEVANT:
+        out.append(f"{path} {limits.show(a, 24)} -> {limits.show(b, 24)}")
+
+
+def mismatch(doc: dict, cfg: dict, config_hash: str) -> str | None:
+    """What differs between the config the weights were trained with and ``cfg`` (robot and
+    controller: what the network learned depends on), or None.  The shape was checked on load.
+    A file that records no robot and controller (written before they were recorded) cannot be
+    compared: see :func:`unverifiable`."""
+    if doc.get("config_hash") == config_hash or unverifiable(doc, config_hash):
+        return None
+    diffs: list[str] = []
+    _differences(doc["robot"], cfg["robot"], "robot", diffs)
+    _differences(doc["controller"], cfg["controller"], "controller", diffs)
+    if not diffs:
+        return None
+    more = f" (and {len(diffs) - 2} more)" if len(diffs) > 2 else ""
+    return "; ".join(diffs[:2]) + more
+
+
+def unverifiable(doc: dict, config_hash: str) -> str | None:
+    """For a file from another config that records no robot or controller: the warning to print
+    (it is loaded: nothing says what differs); else None."""
+    if doc.get("config_hash") == config_hash:
+        return None
+    if isinstance(doc.get("robot"), dict) and isinstance(doc.get("controller"), dict):
+        return None
+    return (f"trained with config hash {limits.show(doc.get('config_hash'), 20)} (this config: {config_hash}); "
+            "the file records no robot or controller to compare, so it is loaded unchecked")

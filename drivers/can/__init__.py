@@ -11,3 +11,7 @@ __all__ = ["CanServoIO", "OPTIONS", "create"]
 def create(robot: dict, **options: object) -> CanServoIO:
     """Entry point ``servostack.drivers: can``: ``create(robot=..., **driver.options)``."""
     return CanServoIO(robot, validate(dict(options), robot))
+
+
+create.validate_options = validate      # type: ignore[attr-defined]   (drivers.registry)
+create.simulator = lambda options: bool(options.get("simulated_drive"))   # type: ignore[attr-defined]

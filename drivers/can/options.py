@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from drivers.can.protocol import MAX_NODE, MIN_NODE
-from drivers.sim.servo import OPTIONS as SIM_OPTIONS
+from drivers.sim.servo import OPTIONS as SIM_OPTIONS, check_plant
 from stack.config import validate_options
 from stack.config import Bool, Mapping, Number, Spec, String, Vector
 from stack.errors import ConfigError
@@ -75,6 +75,8 @@ def validate(options: dict, robot: dict) -> dict:
     if opts["simulated_drive"] is None:
         opts["simulated_drive"] = opts["interface"] == "virtual"
     check_robot(robot)
+    if opts["simulated_drive"]:
+        check_plant(robot, opts, options)
     return opts
 
 

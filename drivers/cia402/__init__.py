@@ -21,3 +21,7 @@ def create(robot: dict, **options: object) -> ServoIO:
     except ImportError as exc:
         raise DriveError(f"driver 'cia402' needs python-canopen ({exc}): pip install 'servostack[cia402]'") from None
     return Cia402ServoIO(robot, opts)
+
+
+create.validate_options = validate      # type: ignore[attr-defined]   (drivers.registry: check == run)
+create.simulator = lambda options: bool(options.get("emulated_drive"))   # type: ignore[attr-defined]

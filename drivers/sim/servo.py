@@ -8,6 +8,8 @@ allocation); copy them to keep them.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from drivers.dac import DacQuantizer
@@ -67,7 +69,33 @@ class SimServoIO(ServoIO):
         self._volts[:] = 0.0
 
 
+def check_plant(robot: dict, options: dict, given: dict) -> None:
+    """What the simulated plant can model, blamed on the key the user wrote: exactly 2 joints, and
+    enough RK4 sub-steps per period for the electrical time constant (period/substeps <= T_e/2)."""
+    if robot["joints"] != 2 and not robot.get("model", {}).get("urdf"):
+        raise ConfigError(f"the AdeptOne closed-form model has exactly 2 joints, got {robot['joints']} "
+                          "(robot.model.urdf names another arm)", "robot.joints")
+    lags = [t for t in robot["actuator"]["electrical_time_constant_s"] if t > 0]
+    if lags:
+        need = math.ceil(robot["period_s"] / (0.5 * min(lags)) - 1e-9)
+        if options["substeps"] < need:
+            where = "driver.options.substeps" if "substeps" in given else "robot.period_s"
+            raise ConfigError(f"robot.period_s = {robot['period_s']:g} s needs driver.options.substeps >= {need} "
+                              f"for the electrical time constant {min(lags):g} s (substeps: "
+                              f"{options['substeps']}, at most 1000)", where)
+
+
+def validate(options: dict, robot: dict) -> dict:
+    """The sim driver's options, validated with defaults filled (idempotent)."""
+    opts = validate_options(OPTIONS, dict(options), robot)
+    check_plant(robot, opts, options)
+    return opts
+
+
 def create(robot: dict, **options: object) -> SimServoIO:
     """Entry point ``servostack.drivers: sim``: ``create(robot=..., **driver.options)``."""
-    opts = validate_options(OPTIONS, dict(options), robot)
-    return SimServoIO(robot, **opts)
+    return SimServoIO(robot, **validate(dict(options), robot))
+
+
+create.validate_options = validate      # type: ignore[attr-defined]   (drivers.registry)
+create.simulator = True                 # type: ignore[attr-defined]

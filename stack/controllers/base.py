@@ -153,12 +153,14 @@ class Controller(abc.ABC):
         """Multiply every learning rate by ``factor`` (the regression guard lowers it)."""
         self._scale_rate(float(factor))
 
-    def save(self, path: Path | str, *, config_hash: str, trials_learned: int) -> None:
-        """Write the learned state atomically (JSON with a checksum)."""
+    def save(self, path: Path | str, *, config_hash: str, trials_learned: int, meta: dict | None = None) -> None:
+        """Write the learned state atomically (JSON with a checksum); ``meta``: extra top-level
+        fields (the robot and controller sections it was learned with: ``stack.weights.mismatch``)."""
         state = {k: v.tolist() for k, v in self.state().items()}
         doc = {"format": STATE_FORMAT, "version": 1, "kind": self.kind, "config_hash": config_hash,
                "trials_learned": int(trials_learned), "state": state,
-               "checksum": hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest()}
+               "checksum": hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest(),
+               **(meta or {})}
         write_json_atomic(Path(path), doc)
 
     def load(self, path: Path | str) -> int:

@@ -131,10 +131,10 @@ class NeuralNetworkController(Controller):
         self.network.gamma *= factor
         self.network.lam *= factor
 
-    def save(self, path: Path | str, *, config_hash: str, trials_learned: int) -> None:
+    def save(self, path: Path | str, *, config_hash: str, trials_learned: int, meta: dict | None = None) -> None:
         net = self.network
         save_weights(path, net.W, net.V, shape=net.shape, bias=net.bias, config_hash=config_hash,
-                     trials_learned=trials_learned)
+                     trials_learned=trials_learned, **(meta or {}))
 
     def load(self, path: Path | str) -> int:
         net = self.network
