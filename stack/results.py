@@ -60,7 +60,15 @@ def write_results(out: Path, runner, summary: dict) -> None:
                        comments="", fmt="%.9g")
     ctl = runner.loop.controller
     if not runner.faults and runner.trials and ctl.learns:
-        ctl.save(out / ctl.state_file, config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
+        guard = runner.guard
+        if guard.enabled and guard.best_state is not None:   # resume from the best (regression guard)
+            final = ctl.state()
+            ctl.load_state(guard.best_state)
+            ctl.save(out / ctl.state_file, config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
+            ctl.load_state(final)
+            summary["weights_trial"] = guard.best_trial
+        else:
+            ctl.save(out / ctl.state_file, config_hash=config_hash(cfg), trials_learned=runner.trials_learned)
         summary["weights"] = ctl.state_file
     if cfg["output"]["figures"] and runner.trials:
         from stack.figures import write_figures

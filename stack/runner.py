@@ -19,6 +19,8 @@ import numpy as np
 
 from stack.config import config_hash
 from stack.errors import ConfigError
+from stack.feasibility import check_feasible
+from stack.guard import RegressionGuard
 from stack.loop import ControlLoop, SegmentResult
 from stack.metrics import flattening_trial, trial_metrics
 from stack.pacing import DeadlinePacer
@@ -59,7 +61,9 @@ class TrialRunner:
         self.cfg = cfg
         self.io = io
         self.loop = ControlLoop(cfg, io)
-        self.traj = Trajectory(cfg["trajectory"])
+        self.traj = Trajectory.from_config(cfg)
+        self.peak_voltage = check_feasible(cfg, self.loop.controller.nominal_model, self.traj,
+                                           self.loop.safety.volt_limit)
         self.period_s = self.loop.period_s
         self.realtime = realtime
         self.progress = progress or (lambda _msg: None)
@@ -74,6 +78,7 @@ class TrialRunner:
         self.lead_in_pacing: dict | None = None
         self.pacer: DeadlinePacer | None = None
         self.on_trial: Callable[[int, int, dict], None] | None = None   # after each trial: (k, N, summary)
+        self.guard = RegressionGuard(cfg["controller"]["regression_guard"], self.loop.controller)
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
         """The run's one pacer (real time only), sized for the whole run on first use."""
@@ -104,13 +109,16 @@ class TrialRunner:
                 return self.trials
         ctl = loop.controller
         ctl.plan(*self.traj.sample(np.arange(self.ticks_per_trial) * self.period_s))
+        guard = self.guard
         for trial in range(learning_trials + 1):
-            learning = trial > 0
+            output = trial > 0
+            learning = output and guard.learning
             start = trial * self.ticks_per_trial
             t = (start + np.arange(self.ticks_per_trial)) * self.period_s
             pos, vel, acc = self.traj.sample(t)
             ctl.begin_trial(trial, self.ticks_per_trial, learning)
-            seg = loop.run_segment(pos, vel, nn_output=learning, learning=learning,
+            guard.before_trial(trial, learning)
+            seg = loop.run_segment(pos, vel, nn_output=output, learning=learning,
                                    pacer=self._pacer(len(pos)), acc_d=acc)
             if learning and seg.ticks:
                 self.trials_learned += 1
@@ -122,16 +130,22 @@ class TrialRunner:
                 self.on_trial(trial + 1, learning_trials + 1, rec.summary)
             else:
                 self.progress(trial_text(rec.summary))
+            s = rec.summary
             if seg.fault is not None:
                 self.faults.append(seg.fault)
                 break
-            ctl.end_trial(trial < learning_trials and not loop.learning_frozen)
+            note = guard.after_trial(trial, learning, s["rms_position_error_deg"])
+            if note:
+                s["regression_guard"] = note
+                self.progress(note)
+            ctl.end_trial(trial < learning_trials and not loop.learning_frozen and guard.learning)
         return self.trials
 
     def _summarise(self, trial: int, learning: bool, seg: SegmentResult) -> TrialRecord:
         n = self.loop.n
         summary = {"trial": trial, "learning": learning, "ticks": seg.ticks, "wall_s": seg.wall_s,
                    **trial_metrics(seg.record, n),
+                   "learned_norm": self.loop.controller.learned_norm(),
                    "faults": [seg.fault.as_dict()] if seg.fault is not None else []}
         if seg.pacing is not None:
             summary["realtime"] = seg.pacing
@@ -148,7 +162,12 @@ class TrialRunner:
                "trials": [t.summary for t in self.trials],
                "learning_flattens_after_trial": flattening_trial(rms),
                "faults": [f.as_dict() for f in self.faults],
-               "completed": not self.faults}
+               "completed": not self.faults,
+               "controller": self.loop.controller.kind,
+               "learned_norm": self.loop.controller.learned_norm(),
+               "trajectory_peak_voltage": [float(v) for v in self.peak_voltage]}
+        if self.guard.enabled:
+            out["regression_guard"] = self.guard.summary()
         if self.lead_in_pacing is not None:
             out["lead_in_realtime"] = self.lead_in_pacing
         if self.pacer is not None:

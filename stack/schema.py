@@ -92,11 +92,12 @@ ROBOT = Mapping({
 
 TRAJECTORY = Mapping({
     # the paper's "triangle functions" are trigonometric (三角関数): sine is the default
-    "kind": Choice(["sine", "one_minus_cos", "triangle"], "sine"),
+    "kind": Choice(["sine", "one_minus_cos", "triangle", "multi_sine", "point_to_point", "csv"], "sine"),
     "amplitude_deg": _per_joint([45.0, 30.0]),
     "offset_deg": _per_joint([0.0, 0.0]),
     "period_s": Number(2.0, positive=True),
     "harmonics": Number(7, integer=True, min=1, max=99, doc="odd harmonics of the band-limited triangle"),
+    **controllers_schema.TRAJECTORY_KEYS,
 })
 
 PID = Mapping({

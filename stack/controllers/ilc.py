@@ -39,7 +39,7 @@ class IterativeLearningController(Controller):
         cutoff = min(float(sec["q_cutoff_hz"]) / nyquist, 0.99)
         self._b, self._a = signal.butter(int(sec["q_order"]), cutoff)
         from stack.trajectory import Trajectory
-        ticks = int(round(cfg["trials"]["periods_per_trial"] * Trajectory(cfg["trajectory"]).period_s / self.period_s))
+        ticks = int(round(cfg["trials"]["periods_per_trial"] * Trajectory.from_config(cfg).period_s / self.period_s))
         self.feedforward = np.zeros((max(ticks, 1), joints))       # one value per tick of a trial
         self._errors = np.zeros((max(ticks, 1), 2 * joints))
         self._seen = 0

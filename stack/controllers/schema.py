@@ -3,7 +3,23 @@
 ``network.input: measured``, the regression guard off."""
 from __future__ import annotations
 
-from stack.config import Bool, Choice, Mapping, Number, Vector
+from typing import Any
+
+from stack.config import Bool, Choice, ConfigError, Mapping, Number, Spec, String, Vector
+
+
+class NumberList(Spec):
+    """A non-empty list of numbers of any length (each checked by ``item``)."""
+
+    def __init__(self, item: Number, default: Any, doc: str = "") -> None:
+        super().__init__(default, doc)
+        self.item = item
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(f"expected a non-empty list of numbers, got {value!r}", path)
+        return [self.item.validate(v, f"{path}[{i}]", ctx) for i, v in enumerate(value)]
+
 
 KIND = Choice(["nn", "pd", "computed_torque", "idff", "ilc", "slotine_li"], "nn",
               doc="the control law (stack.controllers)")
@@ -46,3 +62,19 @@ REGRESSION_GUARD = Mapping({
     "rate_factor": Number(0.5, positive=True, max=1.0, doc="learning rates multiplied by this"),
     "max_restores": Number(3, integer=True, min=1, doc="after this many restores learning stops"),
 })
+
+# trajectory keys added by issue 11 (stack.trajectory, stack.feasibility)
+TRAJECTORY_KEYS = {
+    "multi_sine": Mapping({
+        "harmonics": NumberList(Number(positive=True), [1, 2, 3, 5], doc="harmonic numbers k_i"),
+        "weights": NumberList(Number(), [1.0, 0.6, 0.4, 0.25], doc="weights w_i"),
+        "phases_deg": NumberList(Number(), [0.0, 40.0, 110.0, 200.0], doc="phases φ_i"),
+        "joint_phase_deg": Number(90.0, doc="extra phase per joint index (decorrelates the joints)"),
+    }),
+    "point_to_point": Mapping({"move_s": Number(0.8, positive=True, doc="duration of each minimum-jerk move")}),
+    "csv": Mapping({
+        "path": String("", doc="CSV of t_s, theta_d_deg_<j> [, theta_dot_d_deg_s_<j>, theta_ddot_d_deg_s2_<j>]"),
+        "smoothing_s": Number(0.02, positive=True, doc="Savitzky–Golay window for missing derivatives"),
+    }),
+    "allow_infeasible": Bool(False, doc="run even if the nominal model needs more than the voltage limit"),
+}
