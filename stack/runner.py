@@ -79,6 +79,9 @@ class TrialRunner:
         self.pacer: DeadlinePacer | None = None
         self.on_trial: Callable[[int, int, dict], None] | None = None   # after each trial: (k, N, summary)
         self.guard = RegressionGuard(cfg["controller"]["regression_guard"], self.loop.controller)
+        #: callables run after every trial that ended without a fault, with the trial's number
+        #: (experiments that change the plant between trials: tools/learning_suite.py's payload)
+        self.after_trial: list[Callable[[int], None]] = []
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
         """The run's one pacer (real time only), sized for the whole run on first use."""
@@ -138,6 +141,8 @@ class TrialRunner:
             if note:
                 s["regression_guard"] = note
                 self.progress(note)
+            for hook in self.after_trial:
+                hook(trial)
             ctl.end_trial(trial < learning_trials and not loop.learning_frozen and guard.learning)
         return self.trials
 

@@ -1,0 +1,320 @@
+"""The learning suite: every control law on the same simulated plant, case by case (issue 11).
+
+Each case (a set of config overrides, plus a +5 kg payload added after trial 5 in one case) is run
+by six controllers for ``--trials`` learning trials after the PD-only trial 0:
+
+* ``PD``          - the paper's PD alone (``controller.kind: pd``), θ̇d compared directly;
+* ``paper NN``    - the paper's PD + network as configured (``kind: nn``, measured input);
+* ``improved NN`` - the network with the desired-state input, the lag-matched velocity error and
+  the regression guard (``configs/improved_network.yaml``);
+* ``ILC``         - PD-type Arimoto ILC with a zero-phase Q filter, lag-matched;
+* ``Slotine–Li``  - adaptive control in voltage form, lag-matched;
+* ``CT``          - computed torque with the learning law's nominal model (exact where the case has
+  no model error), lag-matched.
+
+For each run: RMS position error per joint at trial 0, at the best trial, at trial 10 and at the
+last trial, the norm of the learned state at the end, faults and regression-guard actions.  The
+criteria of issue 11 are checked on the numbers and printed as measured.  Runs are spread over
+``--jobs`` processes.  Writes docs/learning.md (the table, the criteria, the figure) and
+docs/figures/learning_curves.png, and the raw numbers to ``--json``.
+
+    python tools/learning_suite.py [--trials 30] [--jobs 2] [--cases paper,noise8] [--no-doc]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+PAPER = "configs/paper_simulation.yaml"
+EXPERIMENT = "configs/paper_experiment.yaml"
+PAYLOAD_KG, PAYLOAD_AFTER = 5.0, 5
+
+
+def _err(a: float, k: float) -> list[str]:
+    """Learning-model error: inertias +a / -a / +a on a1 a2 a3, torque constants -k / +k."""
+    return [f"controller.model_error.a1={a}", f"controller.model_error.a2={-a}", f"controller.model_error.a3={a}",
+            f"controller.model_error.torque_per_volt=[{-k}, {k}]"]
+
+
+# name -> (title, base config, overrides)
+CASES: dict[str, tuple[str, str, list[str]]] = {
+    "paper": ("paper case (45°/30°, T = 2 s)", PAPER, []),
+    "60_40": ("60°/40°", PAPER, ["trajectory.amplitude_deg=[60, 40]"]),
+    "20_10": ("20°/10°", PAPER, ["trajectory.amplitude_deg=[20, 10]"]),
+    "T4": ("T = 4 s", PAPER, ["trajectory.period_s=4.0"]),
+    "multisine": ("sum of sines (T = 4 s)", PAPER, ["trajectory.kind=multi_sine", "trajectory.period_s=4.0"]),
+    "p2p": ("point-to-point, minimum jerk", PAPER, ["trajectory.kind=point_to_point"]),
+    "model30": ("learning-model error ±30 %", PAPER, _err(0.3, 0.3)),
+    "model50": ("learning-model error ±50 %", PAPER, _err(0.5, 0.5)),
+    "payload": (f"+{PAYLOAD_KG:g} kg payload after trial {PAYLOAD_AFTER}", PAPER, []),
+    "noise2": ("encoder noise σ = 2 counts", PAPER, ["driver.options.noise_counts=2"]),
+    "noise8": ("encoder noise σ = 8 counts", PAPER, ["driver.options.noise_counts=8"]),
+    "enc4096": ("4096-count encoder", PAPER, ["robot.encoder.counts_per_rev=[4096, 4096]"]),
+    "fig3": ("Fig. 3 structure (network input: error)", PAPER, ["controller.structure=fig3"]),
+    "experiment": ("§6.3 experiment config (dead band, compensation)", EXPERIMENT, []),
+}
+
+LAG = ["controller.velocity_error=lag_matched"]
+CONTROLLERS: dict[str, list[str]] = {
+    "PD": ["controller.kind=pd"],
+    "paper NN": ["controller.kind=nn"],
+    "improved NN": ["controller.kind=nn", "controller.network.input=desired", *LAG,
+                    "controller.regression_guard.enabled=true", "controller.regression_guard.threshold=0.1"],
+    "ILC": ["controller.kind=ilc", *LAG],
+    "Slotine–Li": ["controller.kind=slotine_li", "controller.dynamics_model=nominal", *LAG],
+    "CT": ["controller.kind=computed_torque", "controller.dynamics_model=nominal", *LAG],
+}
+
+
+def overrides(case: str, controller: str) -> list[str]:
+    sets = ["output.figures=false", "output.timeseries=false", *CASES[case][2], *CONTROLLERS[controller]]
+    if case == "fig3" and controller == "improved NN":          # Fig. 3's input is the error itself
+        sets = [s for s in sets if s != "controller.network.input=desired"]
+    return sets
+
+
+def add_payload(io, robot: dict, mass_kg: float) -> None:
+    """A point mass at the tip of link 2: a1 += m(l1² + l2²), a2 += m l2², a3 += m l1 l2."""
+    l1, l2 = robot["kinematics"]["l1_m"], robot["kinematics"]["l2_m"]
+    p = io.plant.params
+    p[0] += mass_kg * (l1 * l1 + l2 * l2)
+    p[1] += mass_kg * l2 * l2
+    p[2] += mass_kg * l1 * l2
+
+
+def run_one(job: tuple[str, str, int]) -> dict:
+    """One case × controller: the per-trial RMS errors and the summary figures."""
+    from stack.config import load_config
+    from stack.errors import ConfigError
+    from stack.runner import build_runner, execute
+
+    case, controller, trials = job
+    cfg = load_config(ROOT / CASES[case][1], overrides(case, controller))
+    t0 = time.perf_counter()
+    try:
+        runner = build_runner(cfg)
+    except ConfigError as exc:
+        return {"case": case, "controller": controller, "infeasible": str(exc)}
+    if case == "payload":
+        runner.after_trial.append(lambda k: add_payload(runner.io, cfg["robot"], PAYLOAD_KG)
+                                  if k == PAYLOAD_AFTER else None)
+    summary = execute(runner, trials)
+    return {"case": case, "controller": controller, "wall_s": time.perf_counter() - t0,
+            "rms": [t["rms_position_error_deg"] for t in summary["trials"]],
+            "learning": [t["learning"] for t in summary["trials"]],
+            "learned_norm": summary.get("learned_norm", 0.0),
+            "faults": [f["code"] for f in summary["faults"]],
+            "guard": summary.get("regression_guard"),
+            "peak_voltage": summary.get("trajectory_peak_voltage")}
+
+
+# ----------------------------------------------------------------------------- evaluation
+
+
+def _at(r: dict, k: int) -> list[float] | None:
+    rms = r.get("rms") or []
+    return rms[k] if k < len(rms) else None
+
+
+def best(r: dict) -> tuple[int, list[float]]:
+    """The learning trial with the lowest mean RMS (trial 0 if there is none)."""
+    rms = r["rms"]
+    k = min(range(1, len(rms)), key=lambda i: sum(rms[i]), default=0)
+    return k, rms[k]
+
+
+def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
+    """Issue 11's "what it must show", measured."""
+    out = []
+    feasible = [c for c in CASES if "rms" in results[c]["improved NN"] and "rms" in results[c]["PD"]]
+    below, diverge, near_ilc, guard_ok = [], [], [], []
+    for c in feasible:
+        imp, pd, ilc = results[c]["improved NN"], results[c]["PD"], results[c]["ILC"]
+        if imp["faults"] or len(imp["rms"]) <= trials:
+            below.append(f"{c}: faulted"); diverge.append(c); continue
+        pd_ref = pd["rms"][0]
+        for k in (10, trials):
+            if not all(a < b for a, b in zip(imp["rms"][k], pd_ref)):
+                below.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs PD {_fmt(pd_ref)}")
+        kb, b = best(imp)
+        if not all(a <= 1.2 * x for a, x in zip(imp["rms"][trials], b)):
+            diverge.append(f"{c}: trial {trials} {_fmt(imp['rms'][trials])} vs best {_fmt(b)} (trial {kb})")
+        if "rms" in ilc and len(ilc["rms"]) > 10:
+            ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
+            near_ilc.append((c, ratio))
+        # the guard: after it acted no learning trial more than 10 % above the best so far
+        g = imp.get("guard") or {}
+        for ev in g.get("events", []):
+            for k in range(ev["trial"] + 1, len(imp["rms"])):
+                bk = min(range(1, k), key=lambda i: sum(imp["rms"][i]))
+                if not all(a <= 1.1 * x for a, x in zip(imp["rms"][k], imp["rms"][bk])):
+                    guard_ok.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs best so far {_fmt(imp['rms'][bk])}")
+                    break
+    out.append(("improved NN below PD-only at trials 10 and %d on both joints, every feasible case" % trials,
+                not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
+    out.append(("no divergence: improved NN's trial %d within 1.2× its best trial" % trials, not diverge,
+                "; ".join(diverge) or "none diverges"))
+    within = [c for c, r in near_ilc if r <= 1.5]
+    need = math.ceil(2 * len(near_ilc) / 3)
+    out.append(("improved NN's trial 10 within 1.5× lag-matched ILC on both joints in ≥ 2/3 of the cases",
+                len(within) >= need,
+                f"{len(within)} of {len(near_ilc)} (need {need}); ratios: "
+                + ", ".join(f"{c} {r:.2f}" for c, r in near_ilc)))
+    p, ct = results["paper"]["improved NN"], results["paper"]["CT"]
+    if "rms" in p and "rms" in ct and len(p["rms"]) > 10 and len(ct["rms"]) > 10:
+        ok = all(a <= x for a, x in zip(p["rms"][10], ct["rms"][10])) and \
+            all(a <= x for a, x in zip(p["rms"][10], (0.048, 0.037)))
+        out.append(("paper case: improved NN's trial 10 at or below exact computed torque (issue: 0.048 / 0.037)",
+                    ok, f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
+    out.append(("regression guard: no learning trial more than 10 % above the best so far after it acts",
+                not guard_ok, "; ".join(guard_ok) or "held in every case where it acted"))
+    return out
+
+
+def _fmt(v: list[float] | None) -> str:
+    return "-" if v is None else " / ".join(f"{x:.3f}" for x in v)
+
+
+def table(results: dict, trials: int) -> str:
+    rows = ["| case | controller | trial 0 [deg] | best [deg] (trial) | trial 10 [deg] | "
+            f"trial {trials} [deg] | learned-state norm | faults / guard |",
+            "|---|---|---|---|---|---|---|---|"]
+    for c, (title, _, _) in CASES.items():
+        for name in CONTROLLERS:
+            r = results[c][name]
+            if "infeasible" in r:
+                rows.append(f"| {title} | {name} | infeasible: {r['infeasible']} | | | | | |")
+                continue
+            kb, b = best(r)
+            g = r.get("guard") or {}
+            notes = ", ".join(r["faults"]) or "-"
+            if g.get("restores"):
+                notes += f"; guard ×{g['restores']}" + (" (stopped)" if g.get("learning_stopped") else "")
+            rows.append(f"| {title} | {name} | {_fmt(_at(r, 0))} | {_fmt(b)} ({kb}) | {_fmt(_at(r, 10))} | "
+                        f"{_fmt(_at(r, trials))} | {r['learned_norm']:.3g} | {notes} |")
+        title = ""
+    return "\n".join(rows)
+
+
+def figure(results: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 4
+    nrows = math.ceil(len(CASES) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.0 * nrows), sharex=True)
+    colors = dict(zip(CONTROLLERS, ["k", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange"]))
+    for ax, (c, (title, _, _)) in zip(axes.ravel(), CASES.items()):
+        for name in CONTROLLERS:
+            r = results[c][name]
+            if "rms" not in r:
+                continue
+            ks = range(len(r["rms"]))
+            ax.semilogy(ks, [v[0] for v in r["rms"]], "-", color=colors[name], lw=1.2, label=name)
+            ax.semilogy(ks, [v[1] for v in r["rms"]], "--", color=colors[name], lw=1.0)
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    for ax in axes.ravel()[len(CASES):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("trial")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("RMS error [deg]")
+    fig.suptitle("Learning curves: RMS position error per trial (solid: joint 1, dashed: joint 2)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+DOC_HEAD = """# Learning beyond the paper's case: every controller side by side
+
+Produced by `python tools/learning_suite.py` (this whole page; do not edit by hand).  Every number
+was measured with this repository on the simulated AdeptOne (`drivers/sim`), deterministic (seeded).
+
+Controllers (issue 11; `controller.kind`, `stack/controllers/`):
+
+* **PD** - the paper's PD alone; its trial 0 is every controller's trial 0 (output off = the
+  configured PD for every kind).
+* **paper NN** - the paper's PD + network as `configs/paper_simulation.yaml` reads it (measured
+  input [θ, θ̇], θ̇d compared directly with the estimate).
+* **improved NN** - `configs/improved_network.yaml`: the network's input is the desired state
+  [θd, θ̇d, θ̈d] (scaled by its peaks), the velocity error is lag-matched (θ̇d delayed by the
+  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample), and the regression
+  guard is on (a trial > 10 % worse than the best restores the best weights and halves the rates).
+* **ILC** - PD-type Arimoto ILC with a zero-phase Q filter (20 Hz), lag-matched.
+* **Slotine–Li** - adaptive control in voltage form, 9 parameters, lag-matched.
+* **CT** - computed torque with the learning law's nominal model (the exact one where the case
+  has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
+
+Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
+at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
+controller (docs/reproduction.md).  Comparing like with like removes that floor for all of them.
+"""
+
+
+def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
+    crit = criteria(results, trials)
+    lines = [DOC_HEAD, f"## Results ({trials} learning trials after trial 0; RMS error joint 1 / joint 2)\n",
+             f"Run: {meta['jobs']} processes, {meta['wall_s']:.0f} s wall-clock on {meta['cpus']} cores "
+             f"(load average {meta['load']:.1f} at the start: the machine was shared with other engineers' "
+             f"builds and tests), {meta['runs']} runs.\n",
+             table(results, trials), "", "![learning curves](figures/learning_curves.png)", "",
+             "## What issue 11 asks, measured\n", "| criterion | met | measured |", "|---|---|---|"]
+    for name, ok, detail in crit:
+        lines.append(f"| {name} | {'**yes**' if ok else '**no**'} | {detail} |")
+    lines.append("")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=30)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cases", default="", help="comma-separated subset of: " + ", ".join(CASES))
+    ap.add_argument("--json", default=str(ROOT / "results" / "learning_suite.json"))
+    ap.add_argument("--no-doc", action="store_true", help="do not rewrite docs/learning.md and the figure")
+    args = ap.parse_args()
+    cases = [c for c in args.cases.split(",") if c] or list(CASES)
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        print(f"unknown case {unknown[0]!r}; choose from {', '.join(CASES)}", file=sys.stderr)
+        return 2
+    jobs = [(c, k, args.trials) for c in cases for k in CONTROLLERS]
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    results: dict = {c: {} for c in cases}
+    with mp.get_context("fork").Pool(args.jobs) as pool:
+        for r in pool.imap_unordered(run_one, jobs):
+            results[r["case"]][r["controller"]] = r
+            last = _fmt(r["rms"][-1]) if "rms" in r else "infeasible"
+            print(f"{r['case']:>10} {r['controller']:>12}: last {last}  ({r.get('wall_s', 0):.1f} s)", flush=True)
+    wall = time.perf_counter() - t0
+    meta = {"jobs": args.jobs, "wall_s": wall, "cpus": os.cpu_count(), "load": load, "runs": len(jobs),
+            "trials": args.trials}
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps({"meta": meta, "results": results}, indent=1))
+    print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start)")
+    if set(cases) == set(CASES):
+        for name, ok, detail in criteria(results, args.trials):
+            print(f"[{'met' if ok else 'NOT met'}] {name}: {detail}")
+        if not args.no_doc:
+            figure(results, ROOT / "docs" / "figures" / "learning_curves.png")
+            write_doc(results, args.trials, meta, ROOT / "docs" / "learning.md")
+            print("wrote docs/learning.md and docs/figures/learning_curves.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
