@@ -1,7 +1,8 @@
 """Feasibility at load: can the arm follow the desired trajectory within its voltage limit?
 
-The nominal model's steady-state voltage u = L̄(θd) θ̈d + h̄(θd, θ̇d) (eq. 22 of Jiang 2010, with
-friction and back-EMF; ``RobotModel.inverse_voltage``, ``controller.model_error`` applied) is
+The robot model's steady-state voltage u = L̄(θd) θ̈d + h̄(θd, θ̇d) (eq. 22 of Jiang 2010, with
+friction and back-EMF; ``RobotModel.inverse_voltage`` of the model the config describes, not the
+learning law's deliberately wrong copy) is
 evaluated along one period of θd at the control rate.  If a joint needs more than its voltage
 limit no controller can track it (computed torque included), so the run is refused with a
 ConfigError (exit 2) naming the joint, the peak voltage and the limit, unless
@@ -35,7 +36,7 @@ def check_feasible(cfg: dict, model: RobotModel, traj: Trajectory, volt_limit: n
         return peak
     for j, (p, lim) in enumerate(zip(peak, volt_limit)):
         if p > lim:
-            raise ConfigError(f"infeasible: joint {j + 1} needs {p:.2f} V peak along the trajectory (nominal "
+            raise ConfigError(f"infeasible: joint {j + 1} needs {p:.2f} V peak along the trajectory (robot "
                               f"model), the limit is {lim:.2f} V; set trajectory.allow_infeasible=true to run "
                               f"anyway", "trajectory")
     return peak

@@ -9,6 +9,10 @@ the PD-only trial).  If any joint is worse than the best trial's by more than
 * multiplies every learning rate by ``rate_factor`` (``action: lower_rate``) or stops learning
   (``action: stop``); after ``max_restores`` restores learning stops in any case.
 
+If the trial right after a restore (run from the best state) is still worse by more than the
+threshold, the best state no longer reaches its error - the plant changed (a payload) - so that
+trial becomes the new reference and learning resumes (at the lowered rate).
+
 Each action is a line in the progress output and an entry under ``regression_guard`` in
 summary.json.  The state that produced the best trial is what a run writes as its weights when
 the guard is on, so ``--weights`` resumes from the best weights.  Off by default (the paper).
@@ -39,6 +43,7 @@ class RegressionGuard:
         self.events: list[dict] = []
         self._pd_rms: list[float] | None = None
         self._start_state: dict[str, np.ndarray] | None = None
+        self._just_restored = False
 
     def before_trial(self, trial: int, learning: bool) -> None:
         """Keep the state this trial starts from (it becomes the best state if the trial is best)."""
@@ -59,8 +64,18 @@ class RegressionGuard:
             self.best_trial, self.best_rms, self.best_state = trial, list(rms), self._start_state
             return None
         worst = max(v / b - 1.0 for v, b in zip(rms, self.best_rms))
+        restored_before, self._just_restored = self._just_restored, False
         if worst <= self.threshold or self.best_state is None:
             return None
+        if restored_before:     # the best trial's own state no longer reaches its error: the plant
+            # changed (a payload, wear), so the old best is no reference any more; start again from here
+            self.best_trial, self.best_rms, self.best_state = trial, list(rms), self._start_state
+            self.learning = True
+            self.events.append({"trial": trial, "worse_by": worst, "restored_trial": None,
+                                "action": "new_baseline", "rate_scale": self.rate_scale})
+            return (f"regression guard: trial {trial} ran the best state and is still {100 * worst:.0f} % worse: "
+                    f"the plant changed; trial {trial} is the new reference, learning on")
+        self._just_restored = True
         self.controller.load_state(self.best_state)
         self.restores += 1
         if self.action == "stop" or self.restores >= self.max_restores:

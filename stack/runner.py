@@ -62,7 +62,7 @@ class TrialRunner:
         self.io = io
         self.loop = ControlLoop(cfg, io)
         self.traj = Trajectory.from_config(cfg)
-        self.peak_voltage = check_feasible(cfg, self.loop.controller.nominal_model, self.traj,
+        self.peak_voltage = check_feasible(cfg, self.loop.robot_model, self.traj,
                                            self.loop.safety.volt_limit)
         self.period_s = self.loop.period_s
         self.realtime = realtime

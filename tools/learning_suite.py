@@ -269,7 +269,8 @@ def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
     lines = [DOC_HEAD, f"## Results ({trials} learning trials after trial 0; RMS error joint 1 / joint 2)\n",
              f"Run: {meta['jobs']} processes, {meta['wall_s']:.0f} s wall-clock on {meta['cpus']} cores "
              f"(load average {meta['load']:.1f} at the start: the machine was shared with other engineers' "
-             f"builds and tests), {meta['runs']} runs.\n",
+             f"builds and tests), {meta['runs']} runs"
+             + (f" (cases {', '.join(meta['merged'])} re-run and merged)" if meta.get("merged") else "") + ".\n",
              table(results, trials), "", "![learning curves](figures/learning_curves.png)", "",
              "## What issue 11 asks, measured\n", "| criterion | met | measured |", "|---|---|---|"]
     for name, ok, detail in crit:
@@ -285,6 +286,8 @@ def main() -> int:
     ap.add_argument("--cases", default="", help="comma-separated subset of: " + ", ".join(CASES))
     ap.add_argument("--json", default=str(ROOT / "results" / "learning_suite.json"))
     ap.add_argument("--no-doc", action="store_true", help="do not rewrite docs/learning.md and the figure")
+    ap.add_argument("--merge", action="store_true",
+                    help="re-run only --cases and merge them into the results already in --json")
     args = ap.parse_args()
     cases = [c for c in args.cases.split(",") if c] or list(CASES)
     unknown = [c for c in cases if c not in CASES]
@@ -295,6 +298,9 @@ def main() -> int:
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     results: dict = {c: {} for c in cases}
+    previous: dict = {}
+    if args.merge and Path(args.json).exists():
+        previous = json.loads(Path(args.json).read_text())
     with mp.get_context("fork").Pool(args.jobs) as pool:
         for r in pool.imap_unordered(run_one, jobs):
             results[r["case"]][r["controller"]] = r
@@ -303,6 +309,12 @@ def main() -> int:
     wall = time.perf_counter() - t0
     meta = {"jobs": args.jobs, "wall_s": wall, "cpus": os.cpu_count(), "load": load, "runs": len(jobs),
             "trials": args.trials}
+    if previous:                       # the other cases from the earlier run; wall time summed
+        results = {**previous["results"], **results}
+        old = previous["meta"]
+        meta = {**meta, "wall_s": old["wall_s"] + wall, "runs": old["runs"],
+                "load": max(old["load"], load), "merged": sorted(cases)}
+        cases = list(results)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"meta": meta, "results": results}, indent=1))
     print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start)")
