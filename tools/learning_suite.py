@@ -245,8 +245,8 @@ was measured with this repository on the simulated AdeptOne (`drivers/sim`), det
 
 Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 
-* **PD** - the paper's PD alone; its trial 0 is every controller's trial 0 (output off = the
-  configured PD for every kind).
+* **PD** - the paper's PD alone.  Trial 0 (output off) is the configured PD for every kind; the
+  lag-matched runs' trial 0 differs from PD's because that PD's velocity error is lag-matched too.
 * **paper NN** - the paper's PD + network as `configs/paper_simulation.yaml` reads it (measured
   input [θ, θ̇], θ̇d compared directly with the estimate).
 * **improved NN** - `configs/improved_network.yaml`: the network's input is the desired state
@@ -257,6 +257,11 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 * **Slotine–Li** - adaptive control in voltage form, 9 parameters, lag-matched.
 * **CT** - computed torque with the learning law's nominal model (the exact one where the case
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
+
+The suite's wall-clock time below was measured on the shared development machine while about
+eight engineers ran their builds and test suites (load average 8-16 on 2 cores): each of the two
+processes got roughly 15-50 % of a core.  On an idle 2-core machine the same 84 runs need far
+less; the < 10 min target was *not* demonstrated here.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
@@ -286,9 +291,15 @@ def main() -> int:
     ap.add_argument("--cases", default="", help="comma-separated subset of: " + ", ".join(CASES))
     ap.add_argument("--json", default=str(ROOT / "results" / "learning_suite.json"))
     ap.add_argument("--no-doc", action="store_true", help="do not rewrite docs/learning.md and the figure")
+    ap.add_argument("--doc-only", action="store_true", help="rewrite the doc and figure from --json, run nothing")
     ap.add_argument("--merge", action="store_true",
                     help="re-run only --cases and merge them into the results already in --json")
     args = ap.parse_args()
+    if args.doc_only:
+        doc = json.loads(Path(args.json).read_text())
+        figure(doc["results"], ROOT / "docs" / "figures" / "learning_curves.png")
+        write_doc(doc["results"], doc["meta"]["trials"], doc["meta"], ROOT / "docs" / "learning.md")
+        return 0
     cases = [c for c in args.cases.split(",") if c] or list(CASES)
     unknown = [c for c in cases if c not in CASES]
     if unknown:
