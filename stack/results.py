@@ -84,8 +84,17 @@ def finish_results(writer: ResultsDir, runner, summary: dict, started_ns: int = 
     cfg, n = runner.cfg, runner.loop.n
     ctl = runner.loop.controller
     if not runner.faults and runner.trials and ctl.learns:
-        ctl.save(writer.path() / ctl.state_file, config_hash=config_hash(cfg), trials_learned=runner.trials_learned,
-                 meta={"robot": cfg["robot"], "controller": cfg["controller"]})
+        save = dict(config_hash=config_hash(cfg), trials_learned=runner.trials_learned,
+                    meta={"robot": cfg["robot"], "controller": cfg["controller"]})
+        guard = runner.guard
+        if guard.enabled and guard.best_state is not None:   # resume from the best (regression guard)
+            final = ctl.state()
+            ctl.load_state(guard.best_state)
+            ctl.save(writer.path() / ctl.state_file, **save)
+            ctl.load_state(final)
+            summary["weights_trial"] = guard.best_trial
+        else:
+            ctl.save(writer.path() / ctl.state_file, **save)
         writer.adopt(ctl.state_file)
         summary["weights"] = ctl.state_file
     elif ctl.learns and _keep_previous_weights(writer, ctl.state_file):
