@@ -143,6 +143,7 @@ def run(config: str | os.PathLike | dict = "paper_simulation", overrides: Overri
     cfg = config if isinstance(config, dict) else load(config, overrides, driver=driver)
     say = (lambda msg: print(msg, flush=True)) if progress else None
     runner = build_runner(cfg, io, realtime=realtime, weights=weights, progress=say)
+    runner.keep_records = True         # the traces are returned: keep every trial's record
     summary = _clean(execute(runner, trials, out))
     n = runner.loop.n
     traces = [_trace(to_output_units(rec.record, n), n, rec.summary) for rec in runner.trials]

@@ -80,6 +80,7 @@ class TrialRunner:
         self.pacer: DeadlinePacer | None = None
         self.on_trial: Callable[[int, int, dict], None] | None = None   # after each trial: (k, N, summary)
         self.sink = sink                  # called as each trial ends (results.write_trial)
+        self.keep_records = False         # True: every trial's record stays in memory (stack.api)
         self.weights_mismatch: str | None = None
         self.weights_unverified: str | None = None
         self.invocation: dict | None = None
@@ -156,7 +157,7 @@ class TrialRunner:
         (trials 0 and 1, and the latest), so memory stays flat with the number of trials."""
         if self.sink is not None:
             self.sink(rec)
-        if len(self.trials) > 2:
+        if len(self.trials) > 2 and not self.keep_records:
             self.trials[-1].record = None
         self.trials.append(rec)
 

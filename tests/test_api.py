@@ -8,15 +8,16 @@ from stack import api
 from stack.errors import ConfigError
 
 FAST = {"output.figures": False, "trials.lead_in_periods": 0, "trajectory.period_s": 0.5,
-        "trajectory.amplitude_deg": [5, 4]}
+        "trajectory.amplitude_deg": [3, 2]}     # feasible within ±10 V at T = 0.5 s
 
 
 def test_run_returns_traces_that_match_the_summary_and_the_files(tmp_path):
     cfg = api.load("paper_simulation", FAST)
-    assert cfg["trajectory"]["amplitude_deg"] == [5.0, 4.0]
-    res = api.run(cfg, trials=2, out=tmp_path)
-    assert res.completed and [tr.trial for tr in res.trials] == [0, 1, 2]
-    last = res.trials[-1]
+    assert cfg["trajectory"]["amplitude_deg"] == [3.0, 2.0]
+    res = api.run(cfg, trials=4, out=tmp_path)   # > 3 trials: the runner streams records to disk
+    assert res.completed and [tr.trial for tr in res.trials] == [0, 1, 2, 3, 4]
+    assert all(tr.theta.shape == (500, 2) for tr in res.trials)     # every trace kept for the API
+    last = res.trials[2]
     assert last.theta.shape == (500, 2) and last.t.shape == (500,) and last.t[0] == 0.0
     rms = np.sqrt(np.mean(last.error ** 2, axis=0))            # recomputed from the arrays
     np.testing.assert_allclose(rms, last.summary["rms_position_error_deg"], rtol=1e-9)
@@ -39,6 +40,6 @@ def test_overrides_as_strings_and_bad_keys_raise_config_error():
 
 
 def test_a_fault_comes_back_in_the_result_not_as_an_exception():
-    res = api.run("paper_simulation", {**FAST, "trajectory.period_s": 0.2, "trajectory.amplitude_deg": [45, 30]},
-                  trials=0)
+    res = api.run("paper_simulation", {**FAST, "trajectory.period_s": 0.2, "trajectory.amplitude_deg": [45, 30],
+                                       "trajectory.allow_infeasible": True}, trials=0)   # run it anyway: it faults
     assert not res.completed and res.faults[0]["code"] == "following_error"
