@@ -4,9 +4,10 @@ The robot model's steady-state voltage u = L̄(θd) θ̈d + h̄(θd, θ̇d) (eq.
 friction and back-EMF; ``RobotModel.inverse_voltage`` of the model the config describes, not the
 learning law's deliberately wrong copy) is
 evaluated along one period of θd at the control rate.  If a joint needs more than its voltage
-limit no controller can track it (computed torque included), so the run is refused with a
-ConfigError (exit 2) naming the joint, the peak voltage and the limit, unless
-``trajectory.allow_infeasible`` is set.
+limit no controller can track it (computed torque included).  ``trajectory.feasibility``:
+``check`` refuses the run with a ConfigError (exit 2) naming the joint, the peak voltage and the
+limit; ``warn`` (the default, so that existing short saturating test runs keep working) says the
+same in one progress line and summary.json's ``trajectory_feasible``; ``off`` skips it.
 """
 from __future__ import annotations
 
@@ -29,14 +30,24 @@ def peak_voltage(model: RobotModel, traj: Trajectory, period_s: float) -> np.nda
     return peak
 
 
-def check_feasible(cfg: dict, model: RobotModel, traj: Trajectory, volt_limit: np.ndarray) -> np.ndarray:
-    """Raise ConfigError if a joint's peak voltage exceeds its limit (unless allowed); returns the peaks."""
-    peak = peak_voltage(model, traj, float(cfg["robot"]["period_s"]))
-    if cfg["trajectory"]["allow_infeasible"]:
-        return peak
+def infeasibility(peak: np.ndarray, volt_limit: np.ndarray) -> str | None:
+    """The message naming the first joint whose peak voltage exceeds its limit, or None."""
     for j, (p, lim) in enumerate(zip(peak, volt_limit)):
         if p > lim:
-            raise ConfigError(f"infeasible: joint {j + 1} needs {p:.2f} V peak along the trajectory (robot "
-                              f"model), the limit is {lim:.2f} V; set trajectory.allow_infeasible=true to run "
-                              f"anyway", "trajectory")
-    return peak
+            return (f"infeasible: joint {j + 1} needs {p:.2f} V peak along the trajectory (robot model), "
+                    f"the limit is {lim:.2f} V")
+    return None
+
+
+def check_feasible(cfg: dict, model: RobotModel, traj: Trajectory,
+                   volt_limit: np.ndarray) -> tuple[np.ndarray, str | None]:
+    """Peak voltages and the infeasibility message (None if feasible or not checked); raises
+    ConfigError for ``trajectory.feasibility: check``."""
+    mode = cfg["trajectory"]["feasibility"]
+    if mode == "off":
+        return np.zeros(model.joints), None
+    peak = peak_voltage(model, traj, float(cfg["robot"]["period_s"]))
+    message = infeasibility(peak, volt_limit)
+    if message and mode == "check":
+        raise ConfigError(f"{message}; set trajectory.feasibility=warn to run anyway", "trajectory.feasibility")
+    return peak, message

@@ -62,8 +62,8 @@ class TrialRunner:
         self.io = io
         self.loop = ControlLoop(cfg, io)
         self.traj = Trajectory.from_config(cfg)
-        self.peak_voltage = check_feasible(cfg, self.loop.robot_model, self.traj,
-                                           self.loop.safety.volt_limit)
+        self.peak_voltage, self.infeasible = check_feasible(cfg, self.loop.robot_model, self.traj,
+                                                            self.loop.safety.volt_limit)
         self.period_s = self.loop.period_s
         self.realtime = realtime
         self.progress = progress or (lambda _msg: None)
@@ -97,6 +97,8 @@ class TrialRunner:
         if self.realtime:
             self._pacer(self.lead_in_ticks + (learning_trials + 1) * self.ticks_per_trial + 1)
             loop.warm_up()
+        if self.infeasible:
+            self.progress(f"warning: {self.infeasible} (trajectory.feasibility=check refuses such a run)")
         theta0 = loop.start()
         if not loop.enabled:
             self.faults.extend(loop.faults)
@@ -170,7 +172,8 @@ class TrialRunner:
                "completed": not self.faults,
                "controller": self.loop.controller.kind,
                "learned_norm": self.loop.controller.learned_norm(),
-               "trajectory_peak_voltage": [float(v) for v in self.peak_voltage]}
+               "trajectory_peak_voltage": [float(v) for v in self.peak_voltage],
+               "trajectory_feasible": self.infeasible is None}
         if self.guard.enabled:
             out["regression_guard"] = self.guard.summary()
         if self.lead_in_pacing is not None:

@@ -76,7 +76,8 @@ CONTROLLERS: dict[str, list[str]] = {
 
 
 def overrides(case: str, controller: str) -> list[str]:
-    sets = ["output.figures=false", "output.timeseries=false", *CASES[case][2], *CONTROLLERS[controller]]
+    sets = ["output.figures=false", "output.timeseries=false", "trajectory.feasibility=check",
+            *CASES[case][2], *CONTROLLERS[controller]]
     if case == "fig3" and controller == "improved NN":          # Fig. 3's input is the error itself
         sets = [s for s in sets if s != "controller.network.input=desired"]
     return sets

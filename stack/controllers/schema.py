@@ -76,5 +76,7 @@ TRAJECTORY_KEYS = {
         "path": String("", doc="CSV of t_s, theta_d_deg_<j> [, theta_dot_d_deg_s_<j>, theta_ddot_d_deg_s2_<j>]"),
         "smoothing_s": Number(0.02, positive=True, doc="Savitzky–Golay window for missing derivatives"),
     }),
-    "allow_infeasible": Bool(False, doc="run even if the nominal model needs more than the voltage limit"),
+    "feasibility": Choice(["warn", "check", "off"], "warn",
+                          doc="robot model's voltage along θd above the limit: warn (a progress line and "
+                              "summary.json's trajectory_feasible), check (refused, exit 2) or off"),
 }

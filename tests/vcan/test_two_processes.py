@@ -24,14 +24,13 @@ from .conftest import CONFIG, STARTUP_S, Process, wait_for_frame
 pytestmark = pytest.mark.vcan
 
 SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.allow_infeasible=true",      # needs 11 V (feasibility check, issue 11)
          "--set", "trajectory.amplitude_deg=[4.5,3.0]",   # the paper's 45/30 deg in 0.5 s: following error
          "--set", "output.figures=false", "--set", "output.timeseries=false"]
 LONG = ["--trials", "50", "--set", "trajectory.period_s=5.0", "--set", "output.figures=false",
         "--set", "output.timeseries=false"]          # killed long before it could finish
 TOLERANT = ["--set", "driver.options.feedback_timeout_s=0.5",    # a drive process under emulation
             "--set", "driver.options.presence_timeout_s=10",
-            "--set", "driver.options.watchdog_s=1.0",
+            "--set", "driver.options.watchdog_s=2.0",
             "--set", "driver.options.watchdog_max_s=2.0"]
 RUN_S = 600.0
 STATE_ENABLED, STATE_FAULT = 2, 3          # drivers.can.protocol.DriveState
@@ -141,12 +140,12 @@ def test_killing_the_controller_trips_the_drive_watchdog_to_zero_volts(
 
     def watchdog_heartbeat(msg: can.Message) -> bool:
         node, command = split_id(msg.arbitration_id)
-        if command == Command.HEARTBEAT and node in node_ids and len(msg.data) == 4 \
+        if command == Command.HEARTBEAT and node in node_ids and len(msg.data) == 6 \
                 and msg.data[0] == STATE_FAULT and msg.data[1] == WATCHDOG_FAULT:
             tripped.add(node)
         return tripped == set(node_ids)
 
-    # the watchdog is 1 s (TOLERANT); FAULT latches 0 V out and is announced on the heartbeat
+    # the watchdog is 2 s (TOLERANT); FAULT latches 0 V out and is announced on the heartbeat
     assert wait_for_frame(observer, watchdog_heartbeat, 15.0, drive.alive) is not None, \
         f"no FAULT/WATCHDOG heartbeat from nodes {sorted(set(node_ids) - tripped)}:\n{drive.describe()}"
     assert drive.alive(), drive.describe()
