@@ -41,5 +41,5 @@ def test_overrides_as_strings_and_bad_keys_raise_config_error():
 
 def test_a_fault_comes_back_in_the_result_not_as_an_exception():
     res = api.run("paper_simulation", {**FAST, "trajectory.period_s": 0.2, "trajectory.amplitude_deg": [45, 30],
-                                       "trajectory.allow_infeasible": True}, trials=0)   # run it anyway: it faults
+                                       "trajectory.feasibility": "warn"}, trials=0)   # run it anyway: it faults
     assert not res.completed and res.faults[0]["code"] == "following_error"
