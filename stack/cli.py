@@ -205,7 +205,7 @@ def _run(args: argparse.Namespace, stop: _SignalStop) -> int:
             live.close()
     from stack.progress import realtime_text
     honest = realtime_line(summary["realtime_run"]) if "realtime_run" in summary else ""
-    written = f"results written to {out}/" if summary.get("results_written") else ""
+    written = f"results written to {out}/" if runner.results_written else ""
     if not written:
         print(f"no trial was recorded: the results in {out}/ were left as they were", file=sys.stderr)
     text = "\n".join(x for x in (_table(summary), realtime_text(summary), honest, written) if x)

@@ -79,6 +79,7 @@ class TrialRunner:
         self.weights_mismatch: str | None = None
         self.weights_unverified: str | None = None
         self.invocation: dict | None = None
+        self.results_written = False       # set by execute(): the results set was swapped in
 
     def _pacer(self, ticks: int) -> DeadlinePacer | None:
         """The run's one pacer (real time only), sized for the whole run on first use."""
@@ -215,7 +216,7 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
     Results go to ``out_dir`` as a unit (``stack.outdir``): each trial's CSV as the trial ends, the
     rest at the end, then the whole set swapped in.  A run that recorded no trial (it failed to
     start) never replaces existing results: it writes only into a new (or empty) folder, where its
-    summary.json says why; ``summary["results_written"]`` says whether the set was swapped in.
+    summary.json says why; ``runner.results_written`` says whether the set was swapped in.
     """
     from stack import results
     from stack.limits import check_run_memory
@@ -253,7 +254,7 @@ def execute(runner: TrialRunner, trials: int | None = None, out_dir: Path | str 
                 writer.discard()          # after a commit: nothing left to discard
         elif writer is not None:
             writer.discard()
-        summary["results_written"] = written
+        runner.results_written = written
         if written:
             log.info("results written to %s", out_dir)
     return summary
