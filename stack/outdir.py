@@ -183,7 +183,8 @@ class ResultsDir:
         if os.path.islink(out) or not os.path.isdir(out):
             return carried
         for entry in os.scandir(out):
-            if not entry.is_file(follow_symlinks=False) or entry.name.startswith("."):
+            if (not entry.is_file(follow_symlinks=False) or entry.name.startswith(".")
+                    or entry.name == MARKER):    # the old set's summary: the new one is written next
                 continue
             if entry.stat(follow_symlinks=False).st_mtime_ns < since_ns or os.path.lexists(self.path() / entry.name):
                 continue
