@@ -24,6 +24,7 @@ from __future__ import annotations
 import ctypes
 import errno
 import os
+import re
 import secrets
 import shutil
 import stat
@@ -36,6 +37,9 @@ from stack.errors import ConfigError
 FILE_MODE = 0o644
 DIR_MODE = 0o755
 MARKER = "summary.json"          # what makes an existing folder a results set we may replace
+# files a results set itself consists of (never carried from the old set into the new one)
+_OLD_SET_FILE = re.compile(r"(summary\.json|config\.yaml|weights\.json|controller_state\.json"
+                           r"|trial_\d+\.csv|.*\.(png|svg|pdf))$")
 _RENAME_EXCHANGE = 2
 
 
@@ -184,7 +188,7 @@ class ResultsDir:
             return carried
         for entry in os.scandir(out):
             if (not entry.is_file(follow_symlinks=False) or entry.name.startswith(".")
-                    or entry.name == MARKER):    # the old set's summary: the new one is written next
+                    or _OLD_SET_FILE.match(entry.name)):   # the old set's own files are never carried
                 continue
             if entry.stat(follow_symlinks=False).st_mtime_ns < since_ns or os.path.lexists(self.path() / entry.name):
                 continue
