@@ -131,6 +131,7 @@ class FaultInjectingServoIO(ServoIO):
         self._bits = bits
         self._modulus = 1 << bits
         self._limit = np.asarray(self.spec.volt_limit, dtype=np.float64)
+        self._limits = self._limit.tolist()
         self._plant_volts = plant_volts
         self._hist_t = np.zeros(history)
         self._hist_c = np.zeros((history, n), dtype=np.int64)
@@ -278,9 +279,15 @@ class FaultInjectingServoIO(ServoIO):
     def _record_command(self, volts: np.ndarray) -> None:
         tick = self.reads - 1
         self.writes += 1
-        v = np.asarray(volts, dtype=np.float64)
-        peak = float(np.max(np.abs(v))) if v.size else 0.0
-        if not np.isfinite(v).all() or (np.abs(v) > self._limit * (1 + 1e-12)).any():
+        # a few joints: plain floats, no numpy reductions per tick (the campaign's hot path)
+        peak, bad = 0.0, False
+        for x, lim in zip(np.asarray(volts, dtype=np.float64).tolist(), self._limits):
+            a = abs(x)
+            if not a <= lim * (1 + 1e-12):          # over the limit, inf or NaN
+                bad = True
+            if a > peak:
+                peak = a
+        if bad:
             self.limit_violations.append(tick)
         elif peak > self.max_abs_volts:
             self.max_abs_volts = peak
@@ -297,13 +304,16 @@ class FaultInjectingServoIO(ServoIO):
         applied = self.applied_volts_now()
         if applied is None:
             return
-        a = np.asarray(applied, dtype=np.float64)
-        # one D/A step of slack: the converter rounds to its own grid
-        if not np.isfinite(a).all() or (np.abs(a) > self._limit * (1 + 1e-3) + 1e-3).any():
+        peak, bad = self.max_applied_volts, False
+        for x, lim in zip(np.asarray(applied, dtype=np.float64).tolist(), self._limits):
+            a = abs(x)
+            if not a <= lim * (1 + 1e-3) + 1e-3:    # one D/A step of slack: the converter's own grid
+                bad = True
+            if a > peak:
+                peak = a
+        if bad:
             self.applied_violations.append(self.reads - 1)
-        peak = float(np.max(np.abs(a))) if a.size else 0.0
-        if peak > self.max_applied_volts:
-            self.max_applied_volts = peak
+        self.max_applied_volts = peak
 
     def _write(self, v: np.ndarray) -> None:
         tick = self.reads - 1
