@@ -289,3 +289,34 @@ def test_a_plausible_command_with_a_sniffed_owner_token_is_caught_by_the_control
         assert io.drive.counters["frames_refused"] == 0 and io.drive.counters["commands_clipped"] == 0
     assert fault is not None and fault.code is FaultCode.PROTOCOL and "COMMAND to drive node 2" in fault.detail
     assert ticks <= DETECT_TICKS
+
+
+def test_a_watchdog_reply_with_the_wrong_sequence_number_is_not_the_read_back(channel: str, rogue) -> None:
+    """A second sender answers GET_WATCHDOG before the drive does, with a plausible 50 ms but not the
+    request's sequence number: only the drive's own answer (watchdog off) counts."""
+    io = create(ROBOT, channel=channel, drive_watchdog_s=0.0, watchdog_s=None)
+    with io:
+        real_send = io.bus.send
+
+        def send_with_rogue(msg: can.Message, timeout: float | None = None) -> None:
+            real_send(msg, timeout)
+            if msg.arbitration_id & 0x1F == Command.GET_WATCHDOG:          # the rogue answers first
+                send(rogue, Command.WATCHDOG, msg.arbitration_id >> 5, WatchdogMs=50,
+                     Seq=(msg.data[0] + 1) & 0xFF, Result=0)
+        io.bus.send = send_with_rogue
+        with pytest.raises(DriveError, match="has its command watchdog off"):
+            io.enable()
+        assert io.stats()["frames_stale_reply"] >= 2
+        assert io.drive.state == [DriveState.DISABLED] * 2
+
+
+def test_a_single_foreign_sync_is_named_by_the_controller_itself(channel: str, rogue) -> None:
+    """A SYNC with the next tick number looks valid to the drive (it steps once more and trips only
+    at the controller's own next SYNC): the controller must name the second SYNC source itself."""
+    io = create(ROBOT, channel=channel)
+    with io:
+        io.enable()
+        ticks, fault = run(io, 200, inject=lambda k: send(rogue, Command.SYNC, 0, Tick=(io._tick + 1) % 65536)
+                           if k == 50 else None)
+    assert fault is not None and fault.code is FaultCode.PROTOCOL and ticks <= 1, fault
+    assert "second SYNC source" in fault.detail

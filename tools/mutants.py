@@ -123,7 +123,7 @@ MUTANTS: tuple[Mutant, ...] = (
            "        if expect is None or expect[0] != awaited or fields[\"Seq\"] != expect[1]:",
            "        if expect is None or expect[0] != awaited:",
            ("tests/test_can_spoofing.py",),
-           "a WATCHDOG/CONFIG reply is taken whatever request it answers (a queued one wins)"),
+           "a WATCHDOG/CONFIG reply is taken whatever sequence number it carries (a second sender answers first)"),
     Mutant("can_enable_ignores_drive_fault", "drivers/can/servo.py",
            "            if self._drive_state[joint] is DriveState.FAULT:\n                code = self._drive_fault[joint]\n",
            "            if False:\n                code = self._drive_fault[joint]\n",
