@@ -127,3 +127,22 @@ def test_identify_stops_at_the_soft_position_limit(cfg: dict) -> None:
         identify_friction(cfg, io, speeds_rad_s=[0.3])
     assert (info.value.fault.code, info.value.fault.joint) == (FaultCode.POSITION_LIMIT, 0)
     assert io.safe_tick == 50 and np.all(io.io.applied_volts == 0.0)
+
+
+def test_identify_stops_at_the_velocity_limit(cfg: dict) -> None:
+    tight = load_config("configs/paper_experiment.yaml", ["safety.velocity_limit_deg_s=[8, 8]"])
+    io = SimServoIO(tight["robot"])
+    with pytest.raises(FaultStop) as info:
+        identify_friction(tight, io, speeds_rad_s=[0.3])              # 17 deg/s wanted, 8 allowed
+    assert info.value.fault.code == FaultCode.VELOCITY_LIMIT and "identify" in info.value.fault.detail
+    assert not io.enabled and np.all(io.applied_volts == 0.0)
+
+
+def test_identify_stops_on_a_following_error(cfg: dict) -> None:
+    tight = load_config("configs/paper_experiment.yaml", ["safety.following_error.min_deg=[0.001, 0.001]",
+                                                          "safety.following_error.per_speed_s=0"])
+    io = SimServoIO(tight["robot"])
+    with pytest.raises(FaultStop) as info:
+        identify_friction(tight, io, speeds_rad_s=[0.3])
+    assert info.value.fault.code == FaultCode.FOLLOWING_ERROR and "identify" in info.value.fault.detail
+    assert not io.enabled and np.all(io.applied_volts == 0.0)
