@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from drivers.can import codec, create
-from drivers.can.protocol import ESTOP_ALL_ID, SYNC_ID, Command, DriveState, arbitration_id
+from drivers.can.protocol import ESTOP_ALL_ID, SYNC_ID, Cause, Command, DriveState, arbitration_id
 from stack.config import load_config
 from stack.errors import DriveError
 from stack.servoio import FaultCode, FaultLatched
@@ -320,3 +320,22 @@ def test_a_single_foreign_sync_is_named_by_the_controller_itself(channel: str, r
                            if k == 50 else None)
     assert fault is not None and fault.code is FaultCode.PROTOCOL and ticks <= 1, fault
     assert "second SYNC source" in fault.detail
+
+
+def test_a_late_disable_answer_is_not_taken_as_the_answer_to_enable(channel: str, rogue) -> None:
+    """A DISABLE answer (cause DISABLE, this controller's token) that arrives while ENABLE is awaited
+    (late from a previous shut-down, or replayed) answers a different request: it is not taken."""
+    io = create(ROBOT, channel=channel, owner_token=13)
+    with io:
+        real_send = io.bus.send
+
+        def send_with_rogue(msg: can.Message, timeout: float | None = None) -> None:
+            if msg.arbitration_id & 0x1F == Command.ENABLE:                 # lands before the drive's answer
+                send(rogue, Command.HEARTBEAT, msg.arbitration_id >> 5, State=int(DriveState.DISABLED),
+                     FaultCode=0, WatchdogMs=50, Cause=int(Cause.DISABLE), Owner=13)
+            real_send(msg, timeout)
+        io.bus.send = send_with_rogue
+        io.enable()
+        assert io.drive.state == [DriveState.ENABLED] * 2
+        ticks, fault = run(io, 20)
+    assert fault is None

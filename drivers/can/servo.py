@@ -56,6 +56,10 @@ _SEEN = 64                                   # feedback ticks remembered per joi
 _DISABLE_WAIT_S = 0.05                        # how long disable() waits for the drives' answers
 _MAX_CAUSE = max(Cause)
 _MAX_RESULT = max(WatchdogResult)
+# the heartbeat causes that answer each request (any other heartbeat answers something else)
+_ENABLE_ANSWERS = (Cause.ENABLE, Cause.ENABLE_REFUSED)
+_DISABLE_ANSWERS = (Cause.DISABLE, Cause.DISABLE_REFUSED)
+_CLEAR_FAULT_ANSWERS = (Cause.CLEAR_FAULT,)
 _FOREIGN_COMMANDS = (Command.COMMAND, Command.ENABLE, Command.DISABLE, Command.SET_WATCHDOG,
                      Command.CLEAR_FAULT)
 
@@ -152,7 +156,8 @@ class CanServoIO(ServoIO):
         self._resolved_tick = -1
         self._intruder: str | None = None         # another controller heard on the bus (why)
         self._replies: dict[int, dict] = {}
-        self._expect: tuple[int, int] | None = None    # (kind, seq) of the answers now awaited
+        # (kind, seq or owner, the heartbeat causes that answer it) of the answers now awaited
+        self._expect: tuple[int, int, tuple[int, ...]] | None = None
         self._answers: dict[int, dict] = {}
         self._owned = [False] * n
 
@@ -189,7 +194,7 @@ class CanServoIO(ServoIO):
         self._check_config()
         self._check_watchdog(opts["watchdog_s"], opts["watchdog_max_s"])
         self._answers = {}
-        self._expect = (_HEARTBEAT, self.owner)
+        self._expect = (_HEARTBEAT, self.owner, _ENABLE_ANSWERS)
         for joint, node in enumerate(self.node_ids):
             self._owned[joint] = True
             self._send_checked(self._frame(node, Command.ENABLE, codec.OWNER, self.owner))
@@ -234,7 +239,7 @@ class CanServoIO(ServoIO):
         """GET_CONFIG: the drive's period, encoder and D/A scaling must be the robot config's."""
         seq = self._next_seq()
         self._answers, self._replies = {}, {}
-        self._expect = (_CONFIG, seq)
+        self._expect = (_CONFIG, seq, ())
         for node in self.node_ids:
             self._send_checked(self._frame(node, Command.GET_CONFIG, codec.SEQ, seq))
         self._await_answers(_CONFIG, "GET_CONFIG")
@@ -264,7 +269,7 @@ class CanServoIO(ServoIO):
         """SET_WATCHDOG (or GET_WATCHDOG) with a fresh sequence number; only the answer carrying it counts."""
         seq = self._next_seq()
         self._answers = {}
-        self._expect = (_WATCHDOG, seq)
+        self._expect = (_WATCHDOG, seq, ())
         for node in self.node_ids:
             if requested is not None:
                 self._send_checked(self._frame(node, Command.SET_WATCHDOG, codec.SET_WATCHDOG,
@@ -292,7 +297,7 @@ class CanServoIO(ServoIO):
         if self.bus is None or not any(self._owned):
             return
         self._answers = {}
-        self._expect = (_HEARTBEAT, self.owner)
+        self._expect = (_HEARTBEAT, self.owner, _DISABLE_ANSWERS)
         for joint, node in enumerate(self.node_ids):
             if self._owned[joint]:
                 codec.COMMAND.pack_into(self._command[joint].data, 0, 0, self.owner)
@@ -315,7 +320,7 @@ class CanServoIO(ServoIO):
         self._drain()
         faulted = [j for j, state in enumerate(self._drive_state) if state is DriveState.FAULT]
         self._answers = {}
-        self._expect = (_HEARTBEAT, -1)
+        self._expect = (_HEARTBEAT, -1, _CLEAR_FAULT_ANSWERS)
         for joint in faulted:
             self._send_checked(self._frame(self.node_ids[joint], Command.CLEAR_FAULT))
         self._wait_for(lambda: all(j in self._answers for j in faulted), self.options["presence_timeout_s"])
@@ -502,8 +507,7 @@ class CanServoIO(ServoIO):
             self._drive_owner[joint] = owner
             expect = self._expect
             if expect is not None and expect[0] == _HEARTBEAT and joint not in self._answers:
-                if expect[1] < 0 and cause == Cause.CLEAR_FAULT or expect[1] == owner and cause in (
-                        Cause.ENABLE, Cause.ENABLE_REFUSED, Cause.DISABLE):
+                if cause in expect[2] and (expect[1] < 0 or expect[1] == owner):     # this request's answer
                     self._answers[joint] = {"State": state, "FaultCode": code, "WatchdogMs": ms, "Cause": cause}
                     return
             if self.enabled:
