@@ -119,3 +119,19 @@ def test_too_few_substeps_is_a_config_error(robot: dict) -> None:
     r["actuator"]["electrical_time_constant_s"] = [0.0002, 0.0002]
     with pytest.raises(ConfigError, match="substeps"):
         SimServoIO(r, substeps=2)
+
+
+def test_too_few_substeps_is_the_same_config_error_for_every_simulated_drive(robot: dict) -> None:
+    """One place maps a plant the options cannot build to driver.options.substeps (drivers.sim.plant)."""
+    import can
+
+    from drivers.can.simdrive import SimulatedDrive
+    r = copy.deepcopy(robot)
+    r["actuator"]["electrical_time_constant_s"] = [0.0002, 0.0002]
+    bus = can.Bus(interface="virtual", channel="test-substeps-simdrive", ignore_config=True)
+    try:
+        with pytest.raises(ConfigError) as info:
+            SimulatedDrive(r, bus, [1, 2], substeps=2)
+    finally:
+        bus.shutdown()
+    assert info.value.key == "driver.options.substeps"

@@ -32,8 +32,6 @@ command, a limit or a SYNC out of sequence -> FAULT (output 0 V), latched until 
 from __future__ import annotations
 
 import math
-import signal
-import sys
 import threading
 import time
 from typing import Callable
@@ -48,9 +46,9 @@ from drivers.can.protocol import (ANY_LENGTH_COMMANDS, DLC, ESTOP_ALL_ID, MAX_SY
                                   TICK_MODULUS, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS, Cause, Command,
                                   DriveState, WatchdogResult, arbitration_id, status_byte)
 from drivers.dac import DacQuantizer
-from drivers.sim.plant import SimPlant
+from drivers.serving import serve_until_stopped
+from drivers.sim.plant import plant_for_driver
 from stack.encoder import EncoderDecoder
-from stack.errors import ConfigError
 from stack.servoio import FaultCode
 
 HEARTBEAT_PERIOD_S = 0.1          # 10 Hz
@@ -91,10 +89,7 @@ class SimulatedDrive:
         self.robot = robot
         self.node_ids = list(node_ids)
         self.wall_clock = wall_clock
-        try:
-            self.plant = SimPlant(robot, substeps, noise_counts, seed, initial_deg)
-        except ValueError as exc:
-            raise ConfigError(str(exc), "driver.options.substeps") from None
+        self.plant = plant_for_driver(robot, substeps, noise_counts, seed, initial_deg)
         self.period_s = self.plant.period_s
         self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
         self.limits = limits or DriveLimits(robot, self.dac)
@@ -502,19 +497,7 @@ def serve(cfg: dict, interface: str | None = None, channel: str | None = None, b
     interface = interface or opts["interface"]
     channel = channel or opts["channel"]
     bus = open_bus(interface, channel, bitrate or opts["bitrate"])
-    stop = stop or threading.Event()
-    previous: dict[int, object] = {}
-    if threading.current_thread() is threading.main_thread():
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, lambda *_: stop.set())
-    try:
-        drive = drive_from_options(robot, bus, opts, wall_clock=True)
-        print(f"simulated drive: nodes {', '.join(map(str, drive.node_ids))} on {interface} {channel}, "
-              f"watchdog {drive.watchdog_ms[0]} ms; Ctrl-C to stop", file=sys.stderr, flush=True)
-        drive.start()
-        drive.run(stop)
-    finally:
-        bus.shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-    return 0
+    return serve_until_stopped(
+        bus, lambda b: drive_from_options(robot, b, opts, wall_clock=True),
+        lambda drive: (f"simulated drive: nodes {', '.join(map(str, drive.node_ids))} on {interface} {channel}, "
+                       f"watchdog {drive.watchdog_ms[0]} ms"), stop)

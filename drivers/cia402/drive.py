@@ -25,9 +25,7 @@ current loop is ideal.  A real CST drive applies the target at the next SYNC (on
 from __future__ import annotations
 
 import math
-import signal
 import struct
-import sys
 import threading
 import time
 from pathlib import Path
@@ -41,7 +39,8 @@ from canopen.sdo import SdoAbortedError
 from drivers.can.bus import Frame, open_bus
 from drivers.cia402 import objects as ob
 from drivers.cia402.network import ClockedNetwork
-from drivers.sim.plant import SimPlant
+from drivers.serving import serve_until_stopped
+from drivers.sim.plant import plant_for_driver
 from stack.errors import ConfigError
 
 EDS_PATH = Path(__file__).with_name("servostack_cia402.eds")
@@ -407,10 +406,7 @@ class EmulatedDrive:
         self.bus = bus
         self.network = ClockedNetwork(bus)
         self.wall_clock = wall_clock
-        try:
-            self.plant = SimPlant(robot, substeps, noise_counts, seed, initial_deg)
-        except ValueError as exc:
-            raise ConfigError(str(exc), "driver.options.substeps") from None
+        self.plant = plant_for_driver(robot, substeps, noise_counts, seed, initial_deg)
         self.period_s = self.plant.period_s
         rated = rated_torque_mNm or default_rated_torque_mNm(robot)
         cpr = np.asarray(robot["encoder"]["counts_per_rev"], dtype=np.float64) / (2 * math.pi)
@@ -582,19 +578,7 @@ def serve(cfg: dict, interface: str | None = None, channel: str | None = None, b
     opts = validate(dict(driver.get("options", {})) if driver.get("name") == "cia402" else {}, robot)
     interface, channel = interface or opts["interface"], channel or opts["channel"]
     bus = open_bus(interface, channel, bitrate or opts["bitrate"])
-    stop = stop or threading.Event()
-    previous: dict[int, object] = {}
-    if threading.current_thread() is threading.main_thread():
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, lambda *_: stop.set())
-    try:
-        drive = drive_from_options(robot, bus, opts, wall_clock=True)
-        print(f"emulated CiA 402 drive: nodes {', '.join(str(a.node.id) for a in drive.axes)} on {interface} "
-              f"{channel}, heartbeat {opts['drive_heartbeat_ms']} ms; Ctrl-C to stop", file=sys.stderr, flush=True)
-        drive.start()
-        drive.run(stop)
-    finally:
-        bus.shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-    return 0
+    return serve_until_stopped(
+        bus, lambda b: drive_from_options(robot, b, opts, wall_clock=True),
+        lambda drive: (f"emulated CiA 402 drive: nodes {', '.join(str(a.node.id) for a in drive.axes)} on "
+                       f"{interface} {channel}, heartbeat {opts['drive_heartbeat_ms']} ms"), stop)

@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from stack.errors import ConfigError
 from stack.jit import njit
 from stack.robot import RobotModel, robot_model_from_config
 from stack.robot.chain import forward_dynamics as chain_forward_dynamics
@@ -355,3 +356,14 @@ class SimPlant:
 
 #: the name the drivers know the plant by (it was the AdeptOne's only)
 AdeptPlant = SimPlant
+
+
+def plant_for_driver(robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
+                     initial_deg: list[float] | None = None) -> SimPlant:
+    """The plant of a driver's simulated servo or drive (``driver.options``: substeps, noise_counts,
+    seed, initial_deg); a plant the options cannot build is a :class:`ConfigError` naming
+    ``driver.options.substeps`` (the one option it can be)."""
+    try:
+        return SimPlant(robot, substeps, noise_counts, seed, initial_deg)
+    except ValueError as exc:
+        raise ConfigError(str(exc), "driver.options.substeps") from None

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from drivers.dac import DacQuantizer
-from drivers.sim.plant import AdeptPlant
+from drivers.sim.plant import plant_for_driver
 from stack.config import Mapping, Number, Vector, validate_options
 from stack.errors import ConfigError
 from stack.servoio import Feedback, ServoIO, ServoSpec
@@ -33,10 +33,7 @@ class SimServoIO(ServoIO):
                  initial_deg: list[float] | None = None) -> None:
         self.robot = robot
         self.spec = ServoSpec.from_robot(robot)
-        try:
-            self.plant = AdeptPlant(robot, substeps, noise_counts, seed, initial_deg)
-        except ValueError as exc:
-            raise ConfigError(str(exc), "driver.options.substeps") from None
+        self.plant = plant_for_driver(robot, substeps, noise_counts, seed, initial_deg)
         self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
         n = self.spec.joints
         self._dac_counts = np.zeros(n, dtype=np.int64)
