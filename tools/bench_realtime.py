@@ -3,7 +3,7 @@
 The full control tick (learning on) and an empty loop are paced by the same ``DeadlinePacer`` in
 alternating blocks of ``--block`` seconds (``--seconds`` of each in all), so both see the same
 host conditions; the machine's own stalls fall on both.  Before each control block the servo is
-enabled and led in from where it stands (unpaced, not measured); after it, disabled, so the empty
+enabled and led in from where it stands (one trajectory period, paced, not measured); after it, disabled, so the empty
 block runs with the servo off (over CAN: the drive DISABLED, its watchdog not running).
 
 ``--driver can`` runs the tick over the CAN driver on python-can's ``virtual`` bus
@@ -40,7 +40,6 @@ from stack.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = {"sim": ROOT / "configs" / "paper_simulation.yaml", "can": ROOT / "configs" / "virtual.yaml"}
-LEAD_IN_S = 0.5
 FRAME_COUNTERS = ("frames_lost", "frames_late", "frames_duplicate", "frames_stale_reply")
 
 
@@ -67,7 +66,7 @@ def measure(driver: str, seconds: float, block_s: float, config: str | None = No
     loop = ControlLoop(cfg, io)
     loop.warm_up()
     traj = Trajectory(cfg["trajectory"])
-    lead = int(round(LEAD_IN_S / period))
+    lead = int(round(traj.period_s / period))       # one trajectory period, as the runner's lead-in
     late = {"empty": [], "control": []}
     wake = {"empty": [], "control": []}
     compute: list[np.ndarray] = []
