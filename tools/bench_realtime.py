@@ -3,8 +3,9 @@
 The full control tick (learning on) and an empty loop are paced by the same ``DeadlinePacer`` in
 alternating blocks of ``--block`` seconds (``--seconds`` of each in all), so both see the same
 host conditions; the machine's own stalls fall on both.  Before each control block the servo is
-enabled and led in from where it stands (one trajectory period, paced, not measured); after it, disabled, so the empty
-block runs with the servo off (over CAN: the drive DISABLED, its watchdog not running).
+enabled and led in from where it stands (one trajectory period, paced, not measured); after it,
+disabled, so the empty block runs with the servo off (over CAN: the drive DISABLED, its watchdog
+not running).
 
 ``--driver can`` runs the tick over the CAN driver on python-can's ``virtual`` bus
 (``configs/virtual.yaml``) with ``realtime`` on, as ``servostack run --realtime`` does: the simulated
