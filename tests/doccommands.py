@@ -30,7 +30,7 @@ CI_SCRIPTS = [ROOT / ".ci" / "run", ROOT / "tools" / "wheel-check", ROOT / "tool
 SHELL_FENCES = {"", "sh", "console", "bash"}
 ANNOTATION = re.compile(r"<!--\s*run:\s*(\w+)\s*-->")
 SLOW_PREFIXES = ("python tools/fault_campaign.py", "python tools/mutants.py", "python tools/lost_feedback.py",
-                 "python -m pytest -q -m slow")
+                 "python tools/bench_", "python tools/learning_suite.py", "python -m pytest -q -m slow")
 
 
 @dataclass
