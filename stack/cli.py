@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--accept-weights-mismatch", action="store_true",
                      help="load --weights trained with another robot or controller anyway")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--run-infeasible", action="store_true",
+                     help="run a trajectory the robot model cannot follow within the voltage limit "
+                          "(default: refused, exit 2; = --set trajectory.feasibility=warn)")
     run.add_argument("--live", nargs="?", const="127.0.0.1:0", metavar="HOST:PORT",
                      help="serve a live view of the loop on HOST:PORT (default 127.0.0.1, any free port)")
 

@@ -5,9 +5,9 @@ friction and back-EMF; ``RobotModel.inverse_voltage`` of the model the config de
 learning law's deliberately wrong copy) is
 evaluated along one period of θd at the control rate.  If a joint needs more than its voltage
 limit no controller can track it (computed torque included).  ``trajectory.feasibility``:
-``check`` refuses the run with a ConfigError (exit 2) naming the joint, the peak voltage and the
-limit; ``warn`` (the default, so that existing short saturating test runs keep working) says the
-same in one progress line and summary.json's ``trajectory_feasible``; ``off`` skips it.
+``check`` (the default) refuses the run with a ConfigError (exit 2) naming the joint, the peak
+voltage and the limit; ``warn`` (run anyway: ``servostack run --run-infeasible``) says the same in
+one progress line and summary.json's ``trajectory_feasible``; ``off`` skips it.
 """
 from __future__ import annotations
 
@@ -49,5 +49,6 @@ def check_feasible(cfg: dict, model: RobotModel, traj: Trajectory,
     peak = peak_voltage(model, traj, float(cfg["robot"]["period_s"]))
     message = infeasibility(peak, volt_limit)
     if message and mode == "check":
-        raise ConfigError(f"{message}; set trajectory.feasibility=warn to run anyway", "trajectory.feasibility")
+        raise ConfigError(f"{message}; --run-infeasible (trajectory.feasibility=warn) runs it anyway",
+                          "trajectory.feasibility")
     return peak, message

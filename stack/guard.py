@@ -5,13 +5,24 @@ best learning trial so far (the trial with the lowest mean over joints of RMS / 
 the PD-only trial).  If any joint is worse than the best trial's by more than
 ``controller.regression_guard.threshold`` (0.1 = 10 %), the guard
 
-* restores the learned state that produced the best trial (taken when that trial started), and
-* multiplies every learning rate by ``rate_factor`` (``action: lower_rate``) or stops learning
-  (``action: stop``); after ``max_restores`` restores learning stops in any case.
+* restores **all** the learned state that produced the best trial, as it was when that trial
+  started (``Controller.state()``: the network's W and V, an ILC table, Slotine–Li's â), and the
+  learning rates that trial ran with, and
+* on the first regression multiplies the rates by ``rate_factor`` and learning goes on
+  (``action: lower_rate``); on the ``max_restores``-th regression (default 2: the second) or with
+  ``action: stop`` learning across trials stops, frozen at the restored best state:
 
-If the trial right after a restore (run from the best state) is still worse by more than the
-threshold, the best state no longer reaches its error - the plant changed (a payload) - so that
-trial becomes the new reference and learning resumes (at the lowered rate).
+  - ``frozen: replay`` (default): every later trial starts again from the best state with the best
+    trial's rates, so it replays the best trial (the network still adapts within the trial, as it
+    did in the best trial, but nothing is carried to the next one).  A replay that ends worse than
+    the best by more than the threshold switches to ``hold``;
+  - ``frozen: hold``: the best state is held with no learning at all.  The network's within-trial
+    adaptation is part of its performance, so a held state can track worse than the trial it
+    started (docs/learning.md measures it).
+
+If a trial that held the best state is still worse by more than the threshold, the best state no
+longer reaches its error: the plant changed (a payload), so that trial becomes the new reference
+and learning resumes (``new_baseline``).
 
 Each action is a line in the progress output and an entry under ``regression_guard`` in
 summary.json.  The state that produced the best trial is what a run writes as its weights when
@@ -33,63 +44,90 @@ class RegressionGuard:
         self.action = section["action"]
         self.rate_factor = float(section["rate_factor"])
         self.max_restores = int(section["max_restores"])
+        self.frozen_mode = section["frozen"]
+        self.stage = "learn"                 # learn -> (replay ->) hold (-> learn: the plant changed)
         self.controller = controller
-        self.learning = True                 # False once the guard stopped learning
+        self.learning = True                 # False: the loop does not learn (frozen: hold)
         self.best_trial: int | None = None
         self.best_rms: list[float] | None = None
         self.best_state: dict[str, np.ndarray] | None = None
+        self.best_rate_scale = 1.0
         self.rate_scale = 1.0
         self.restores = 0
         self.events: list[dict] = []
         self._pd_rms: list[float] | None = None
         self._start_state: dict[str, np.ndarray] | None = None
-        self._just_restored = False
+
+    @property
+    def frozen(self) -> bool:
+        """True once learning across trials stopped (replaying or holding the best state)."""
+        return self.stage != "learn"
 
     def before_trial(self, trial: int, learning: bool) -> None:
-        """Keep the state this trial starts from (it becomes the best state if the trial is best)."""
-        if self.enabled and learning:
+        """Keep the state this trial starts from (it becomes the best state if the trial is best);
+        once frozen, start every trial from the best state again."""
+        if not self.enabled:
+            return
+        if self.frozen and self.best_state is not None:
+            self._load_best()
+        if learning or self.frozen:
             self._start_state = self.controller.state()
 
     def after_trial(self, trial: int, learning: bool, rms: list[float]) -> str | None:
         """Judge a finished trial; returns a progress note when the guard acted."""
         if not self.enabled:
             return None
-        if not learning:
+        if trial == 0 or not (learning or self.frozen):      # the PD-only trial: the scale of the score
             if self._pd_rms is None:
                 self._pd_rms = [max(v, 1e-12) for v in rms]
             return None
         ref = self._pd_rms or [1.0] * len(rms)
-        score = float(np.mean([v / r for v, r in zip(rms, ref)]))
-        if self.best_rms is None or score < self._score(self.best_rms, ref):
-            self.best_trial, self.best_rms, self.best_state = trial, list(rms), self._start_state
+        if self.best_rms is None or self._score(rms, ref) < self._score(self.best_rms, ref):
+            self._set_best(trial, rms)
             return None
         worst = max(v / b - 1.0 for v, b in zip(rms, self.best_rms))
-        restored_before, self._just_restored = self._just_restored, False
         if worst <= self.threshold or self.best_state is None:
             return None
-        if restored_before:     # the best trial's own state no longer reaches its error: the plant
+        pct = f"{100 * worst:.0f} %"
+        if self.stage == "replay":    # the best state, replayed with its rates, misses its error: hold it
+            self.stage, self.learning = "hold", False
+            return self._event(trial, worst, "hold", f"regression guard: trial {trial} replayed the best state "
+                               f"and is {pct} worse than trial {self.best_trial}; the best state held, no learning")
+        if self.stage == "hold":      # the best state itself no longer reaches its error: the plant
             # changed (a payload, wear), so the old best is no reference any more; start again from here
-            self.best_trial, self.best_rms, self.best_state = trial, list(rms), self._start_state
-            self.learning = True
-            self.events.append({"trial": trial, "worse_by": worst, "restored_trial": None,
-                                "action": "new_baseline", "rate_scale": self.rate_scale})
-            return (f"regression guard: trial {trial} ran the best state and is still {100 * worst:.0f} % worse: "
-                    f"the plant changed; trial {trial} is the new reference, learning on")
-        self._just_restored = True
-        self.controller.load_state(self.best_state)
+            self._set_best(trial, rms)
+            self.stage, self.learning, self.restores = "learn", True, 0
+            return self._event(trial, worst, "new_baseline", f"regression guard: trial {trial} held the best "
+                               f"state and is still {pct} worse: the plant changed; trial {trial} is the new "
+                               f"reference, learning on")
+        self._load_best()                                          # every learned array, and its rates
         self.restores += 1
         if self.action == "stop" or self.restores >= self.max_restores:
-            self.learning = False
-            action = "learning stopped"
+            self.stage = self.frozen_mode
+            self.learning = self.stage == "replay"
+            action, what = "stop", ("learning stopped: every later trial replays the best state"
+                                    if self.learning else "learning stopped, the best state held")
         else:
             self.controller.scale_learning_rate(self.rate_factor)
             self.rate_scale *= self.rate_factor
-            action = f"learning rate × {self.rate_scale:g}"
+            action, what = "lower_rate", f"learning rate × {self.rate_scale:g}"
+        return self._event(trial, worst, action, f"regression guard: trial {trial} is {pct} worse than trial "
+                           f"{self.best_trial}; its learned state restored, {what}")
+
+    def _event(self, trial: int, worst: float, action: str, note: str) -> str:
         self.events.append({"trial": trial, "worse_by": worst, "restored_trial": self.best_trial,
-                            "action": "stop" if not self.learning else "lower_rate",
-                            "rate_scale": self.rate_scale})
-        return (f"regression guard: trial {trial} is {100 * worst:.0f} % worse than trial {self.best_trial}; "
-                f"its learned state restored, {action}")
+                            "action": action, "rate_scale": self.rate_scale})
+        return note
+
+    def _load_best(self) -> None:
+        """Every learned array of the best trial as it started, and the rates it ran with."""
+        self.controller.load_state(self.best_state)
+        self.controller.scale_learning_rate(self.best_rate_scale / self.rate_scale)
+        self.rate_scale = self.best_rate_scale
+
+    def _set_best(self, trial: int, rms: list[float]) -> None:
+        self.best_trial, self.best_rms, self.best_state = trial, list(rms), self._start_state
+        self.best_rate_scale = self.rate_scale
 
     @staticmethod
     def _score(rms: list[float], ref: list[float]) -> float:
@@ -97,4 +135,4 @@ class RegressionGuard:
 
     def summary(self) -> dict:
         return {"enabled": self.enabled, "best_trial": self.best_trial, "restores": self.restores,
-                "learning_stopped": not self.learning, "rate_scale": self.rate_scale, "events": self.events}
+                "learning_stopped": self.frozen, "stage": self.stage, "rate_scale": self.rate_scale, "events": self.events}

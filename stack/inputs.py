@@ -27,6 +27,8 @@ def load_for(args: argparse.Namespace) -> dict:
     if can_log is not None:
         limits.check_path(can_log, "--can-log")
         overrides.append(f"driver.options.log_file={json.dumps(can_log)}")
+    if getattr(args, "run_infeasible", False):      # run anyway past the feasibility check (exit 2)
+        overrides.append("trajectory.feasibility=warn")
     try:
         return load_config(args.config, overrides, driver=getattr(args, "driver", None))
     except ConfigError as exc:

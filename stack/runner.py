@@ -105,7 +105,7 @@ class TrialRunner:
             self._pacer(self.lead_in_ticks + (learning_trials + 1) * self.ticks_per_trial + 1)
             loop.warm_up()
         if self.infeasible:
-            self.progress(f"warning: {self.infeasible} (trajectory.feasibility=check refuses such a run)")
+            self.progress(f"warning: {self.infeasible} (run anyway: --run-infeasible / trajectory.feasibility=warn)")
         theta0 = loop.start()
         if not loop.enabled:
             self.faults.extend(loop.faults)

@@ -121,6 +121,7 @@ NETWORK = Mapping({
     "init_scale": Number(0.5, min=0.0, doc="W ~ U(-s, s); V starts at 0"),
     "seed": Number(0, integer=True, min=0),
     "input": controllers_schema.NETWORK_INPUT,
+    "anneal_trials": controllers_schema.NETWORK_ANNEAL,
 })
 
 SENSITIVITY = Tagged({

@@ -33,7 +33,7 @@ from stack.servoio import FaultCode  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 CFG = load_config(ROOT / "configs/paper_simulation.yaml")
 _channels = itertools.count()
-SHORT = {"trajectory": {"period_s": 0.5, "amplitude_deg": [4.5, 3.0]}, "trials": {"count": 0, "lead_in_periods": 0},
+SHORT = {"trajectory": {"period_s": 0.5, "amplitude_deg": [4.5, 3.0], "feasibility": "warn"}, "trials": {"count": 0, "lead_in_periods": 0},
          "output": {"figures": False, "timeseries": False}}
 
 

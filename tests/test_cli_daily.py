@@ -15,7 +15,8 @@ from stack.config import load_config
 from stack.progress import TrialProgress
 
 FAST = ["--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
-        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[5, 4]"]
+        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[5, 4]",
+        "--run-infeasible"]          # short saturating runs on purpose
 
 
 def test_bare_servostack_prints_help_and_exits_0(capsys):
@@ -125,7 +126,8 @@ def test_progress_bar_on_a_terminal():
 
 def test_realtime_run_prints_lateness_and_overruns(capsys, tmp_path):
     assert main(["run", "paper_simulation", "--trials", "1", "--out", str(tmp_path), "--realtime", "--quiet",
-                 *FAST[:4], "--set", "trajectory.period_s=0.2", "--set", "trajectory.amplitude_deg=[1, 1]"]) == 0
+                 *FAST[:4], "--set", "trajectory.period_s=0.2", "--set", "trajectory.amplitude_deg=[1, 1]",
+                 "--run-infeasible"]) == 0
     out = capsys.readouterr().out
     assert "real time: trial" in out and "whole run: p99" in out and "overruns in" in out
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -16,7 +16,8 @@ TRIAL_KEYS = {"trial", "learning", "ticks", "wall_s", "rms_position_error_deg", 
 def test_run_writes_results(tmp_path: Path, capsys) -> None:
     out = tmp_path / "res"
     status = main(["run", str(CONFIGS / "paper_simulation.yaml"), "--trials", "2", "--out", str(out),
-                   "--set", "trajectory.period_s=1.0", "--set", "trajectory.amplitude_deg=[10, 8]"])
+                   "--set", "trajectory.period_s=1.0", "--set", "trajectory.amplitude_deg=[10, 8]",
+                   "--run-infeasible"])
     captured = capsys.readouterr()
     assert status == 0, captured.err
     assert "trial 1 (learning)" in captured.err          # progress while trials run
@@ -42,7 +43,7 @@ def test_run_writes_results(tmp_path: Path, capsys) -> None:
 def test_trials_zero_runs_pd_only(tmp_path: Path) -> None:
     status = main(["run", str(CONFIGS / "paper_simulation.yaml"), "--trials", "0", "--out", str(tmp_path),
                    "--quiet", "--set", "output.figures=false", "--set", "trajectory.period_s=0.5",
-                   "--set", "trajectory.amplitude_deg=[5, 4]"])
+                   "--set", "trajectory.amplitude_deg=[5, 4]", "--run-infeasible"])
     assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [t["learning"] for t in summary["trials"]] == [False]
@@ -52,7 +53,7 @@ def test_realtime_run_reports_lateness(tmp_path: Path) -> None:
     """--realtime paces on the clock: each trial and the whole run carry lateness figures."""
     status = main(["run", str(CONFIGS / "paper_simulation.yaml"), "--trials", "1", "--out", str(tmp_path),
                    "--realtime", "--quiet", "--set", "output.figures=false", "--set", "trajectory.period_s=0.2",
-                   "--set", "trajectory.amplitude_deg=[1, 1]"])
+                   "--set", "trajectory.amplitude_deg=[1, 1]", "--run-infeasible"])
     assert status == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["realtime"] is True

@@ -29,7 +29,7 @@ ROBOT, OPTIONS = CFG["robot"], CFG["driver"]["options"]
 LSB = 20.0 / 0xFFFF
 ZERO_CODE = 32768                       # comedi_from_phys(0 V) on 16 bits over ±10 V
 SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.amplitude_deg=[4.5,3.0]",
+         "--set", "trajectory.amplitude_deg=[4.5,3.0]", "--set", "trajectory.feasibility=warn",
          "--set", "output.figures=false", "--set", "output.timeseries=false", "--quiet"]
 
 

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 
+from stack.guard import RegressionGuard
 from stack.runner import build_runner, execute
 
 # learning made to diverge: the literal eq. (27) with the coupled model (docs/reproduction.md)
@@ -13,7 +14,8 @@ DIVERGE = ["controller.sensitivity.kind=literal", "controller.model_coupling=cou
 
 
 def test_the_guard_restores_the_best_weights_when_learning_diverges(paper_cfg, tmp_path) -> None:
-    cfg = paper_cfg(*DIVERGE, "controller.regression_guard.enabled=true", "controller.regression_guard.action=stop")
+    cfg = paper_cfg(*DIVERGE, "controller.regression_guard.enabled=true", "controller.regression_guard.action=stop",
+                    "controller.regression_guard.frozen=hold")
     runner = build_runner(cfg)
     restored = {}
     ctl = runner.loop.controller
@@ -39,7 +41,9 @@ def test_the_guard_restores_the_best_weights_when_learning_diverges(paper_cfg, t
         assert all(r <= 1.1 * b for r, b in zip(later, rms[best]))
     # the weights written are the best trial's, so --weights resumes from them
     w = json.loads((tmp_path / "weights.json").read_text())
-    assert np.array_equal(np.asarray(w["W"]), runner.guard.best_state["W"]) and summary["weights_trial"] == best
+    assert np.array_equal(np.asarray(w["W"]), runner.guard.best_state["W"])
+    assert np.array_equal(np.asarray(w["W"]), restored["W"])        # a held trial may become the best
+    assert summary["weights_trial"] == runner.guard.best_trial
 
 
 def test_without_the_guard_the_same_run_keeps_diverging(paper_cfg) -> None:
@@ -47,3 +51,69 @@ def test_without_the_guard_the_same_run_keeps_diverging(paper_cfg) -> None:
     rms = [t["rms_position_error_deg"] for t in summary["trials"]]
     assert "regression_guard" not in summary
     assert max(r[0] for r in rms[2:]) > 1.1 * min(r[0] for r in rms[1:])
+
+
+class _Learner:
+    """A stand-in controller: one learned array and a learning rate."""
+
+    learns = True
+
+    def __init__(self) -> None:
+        self.w = np.zeros(3)
+        self.rate = 1.0
+
+    def state(self) -> dict:
+        return {"w": self.w.copy()}
+
+    def load_state(self, state: dict) -> None:
+        self.w[:] = state["w"]
+
+    def scale_learning_rate(self, factor: float) -> None:
+        self.rate *= factor
+
+
+SECTION = {"enabled": True, "threshold": 0.1, "action": "lower_rate", "rate_factor": 0.5, "max_restores": 2,
+           "frozen": "replay"}
+
+
+def _trial(guard: RegressionGuard, ctl: _Learner, k: int, rms: list[float], learned: float) -> str | None:
+    """Trial k starts (the guard may restore), learns ``learned`` into w, and ends with ``rms``."""
+    guard.before_trial(k, guard.learning)
+    start = ctl.w.copy()
+    if guard.learning:
+        ctl.w += learned
+    return start, guard.after_trial(k, k > 0 and guard.learning, rms)
+
+
+def test_the_guard_lowers_the_rate_then_freezes_replaying_then_holding_the_best_state() -> None:
+    ctl = _Learner()
+    guard = RegressionGuard(SECTION, ctl)
+    _trial(guard, ctl, 0, [1.0, 1.0], 0.0)                    # PD only: the scale
+    _trial(guard, ctl, 1, [0.5, 0.5], 1.0)
+    start2, _ = _trial(guard, ctl, 2, [0.2, 0.2], 1.0)        # the best trial; it started from w = 1
+    assert guard.best_trial == 2 and np.array_equal(guard.best_state["w"], start2)
+    _, note = _trial(guard, ctl, 3, [0.3, 0.21], 1.0)          # 50 % worse: restore the best, rate × 0.5
+    assert note and "restored" in note and np.array_equal(ctl.w, start2) and ctl.rate == 0.5
+    start4, note = _trial(guard, ctl, 4, [0.21, 0.3], 1.0)     # the second regression: frozen
+    assert np.array_equal(start4, start2) and guard.frozen and guard.learning
+    assert np.array_equal(ctl.w, start2) and ctl.rate == 1.0   # the best state and the rate it ran with
+    start5, note = _trial(guard, ctl, 5, [0.21, 0.21], 1.0)    # a replay within 10 %: nothing to do
+    assert note is None and np.array_equal(start5, start2)
+    start6, note = _trial(guard, ctl, 6, [0.25, 0.2], 1.0)     # the replay misses: hold, no learning
+    assert np.array_equal(start6, start2) and "held" in note and not guard.learning
+    start7, note = _trial(guard, ctl, 7, [0.2, 0.2], 1.0)      # held: nothing learned
+    assert note is None and np.array_equal(ctl.w, start2)
+    assert [e["action"] for e in guard.events] == ["lower_rate", "stop", "hold"]
+    assert guard.summary()["learning_stopped"] and guard.summary()["restores"] == 2
+
+
+def test_a_held_best_state_that_misses_its_error_means_the_plant_changed() -> None:
+    ctl = _Learner()
+    guard = RegressionGuard({**SECTION, "action": "stop", "frozen": "hold"}, ctl)
+    _trial(guard, ctl, 0, [1.0, 1.0], 0.0)
+    _trial(guard, ctl, 1, [0.2, 0.2], 1.0)
+    _, note = _trial(guard, ctl, 2, [0.4, 0.2], 1.0)           # stop at once, hold trial 1's state
+    assert not guard.learning and np.array_equal(ctl.w, np.zeros(3))
+    _, note = _trial(guard, ctl, 3, [0.4, 0.3], 1.0)           # the held best misses too: new reference
+    assert "plant changed" in note and guard.learning and guard.best_trial == 3 and not guard.frozen
+    assert guard.events[-1]["action"] == "new_baseline"

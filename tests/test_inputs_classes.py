@@ -19,7 +19,8 @@ from tests.conftest import CONFIGS, ROOT
 
 PAPER = CONFIGS / "paper_simulation.yaml"
 FAST = ["--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
-        "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]"]
+        "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]",
+         "--set", "trajectory.feasibility=warn"]       # short saturating runs on purpose
 
 # ~250 bytes that expand to 9^7 = 4.8 million strings
 BOMB = ("a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"

@@ -13,7 +13,8 @@ import pytest
 from stack.cli import main
 
 FAST = ["--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
-        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[5, 4]"]
+        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[5, 4]",
+        "--set", "trajectory.feasibility=warn"]       # short saturating runs on purpose
 FIGURES = ["fig7_positions", "fig8_velocities", "errors", "fig9_inputs_joint1", "fig10_inputs_joint2",
            "learning_curves"]
 

@@ -25,7 +25,8 @@ from tests.conftest import CONFIGS, ROOT
 PAPER = CONFIGS / "paper_simulation.yaml"
 TRIALS = 20
 SHORT = ["--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]"]
+         "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]",
+         "--set", "trajectory.feasibility=warn"]       # short saturating runs on purpose
 FILES = {"config.yaml", "summary.json", "weights.json"} | {f"trial_{k}.csv" for k in range(TRIALS + 1)}
 
 

@@ -16,7 +16,8 @@ from tests.conftest import CONFIGS
 
 PAPER = CONFIGS / "paper_simulation.yaml"
 SHORT = ["--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]"]
+         "--set", "trajectory.period_s=0.1", "--set", "trajectory.amplitude_deg=[2, 2]",
+         "--set", "trajectory.feasibility=warn"]       # short saturating runs on purpose
 
 
 def run(out: Path, *args: str, config: Path = PAPER) -> int:

@@ -87,13 +87,15 @@ def test_csv_trajectory_uses_given_velocity_and_names_missing_columns(tmp_path) 
 def test_infeasible_trajectory_exits_2_naming_joint_peak_and_limit(tmp_path, capsys) -> None:
     args = ["run", str(PAPER), "--trials", "0", "--quiet", "--out", str(tmp_path), "--set", "trajectory.period_s=1.0",
             "--set", "output.figures=false"]
-    assert cli.main([*args, "--set", "trajectory.feasibility=check"]) == 2
+    assert cli.main(args) == 2                      # the default refuses (issue 11)
     err = capsys.readouterr().err
-    assert "joint 1 needs 25.74 V" in err and "limit is 10.00 V" in err and "feasibility=warn" in err
+    assert "joint 1 needs 25.74 V" in err and "limit is 10.00 V" in err and "--run-infeasible" in err
     assert len(err.strip().splitlines()) == 1
-    assert cli.main(args) == 1                      # the default warns, runs, and trips
+    assert not (tmp_path / "summary.json").exists()
+    assert cli.main([*args, "--run-infeasible"]) == 1          # run anyway: it runs and trips
     import json
     assert json.loads((tmp_path / "summary.json").read_text())["trajectory_feasible"] is False
+    assert cli.main([*args, "--set", "trajectory.feasibility=warn"]) == 1    # the same as a setting
 
 
 def test_the_paper_trajectory_is_feasible(paper_cfg) -> None:

@@ -100,7 +100,7 @@ def run_one(job: tuple[str, str, int]) -> dict:
 
     case, controller, trials = job
     cfg = load_config(ROOT / CASES[case][1], overrides(case, controller))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         runner = build_runner(cfg)
     except ConfigError as exc:
@@ -110,6 +110,7 @@ def run_one(job: tuple[str, str, int]) -> dict:
                                   if k == PAYLOAD_AFTER else None)
     summary = execute(runner, trials)
     return {"case": case, "controller": controller, "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,
             "rms": [t["rms_position_error_deg"] for t in summary["trials"]],
             "learning": [t["learning"] for t in summary["trials"]],
             "learned_norm": summary.get("learned_norm", 0.0),
@@ -126,49 +127,66 @@ def _at(r: dict, k: int) -> list[float] | None:
     return rms[k] if k < len(rms) else None
 
 
-def best(r: dict) -> tuple[int, list[float]]:
-    """The learning trial with the lowest mean RMS (trial 0 if there is none)."""
+def best(r: dict, first: int = 1) -> tuple[int, list[float]]:
+    """The learning trial from ``first`` on with the lowest mean RMS (trial 0 if there is none)."""
     rms = r["rms"]
-    k = min(range(1, len(rms)), key=lambda i: sum(rms[i]), default=0)
+    k = min(range(first, len(rms)), key=lambda i: sum(rms[i]), default=0)
     return k, rms[k]
+
+
+def _first_learning(case: str, k: int) -> int:
+    """The first trial that counts for "best so far" at trial k: 1, or the first trial after the
+    plant changed (the payload case: the best before the change is no reference after it)."""
+    return PAYLOAD_AFTER + 1 if case == "payload" and k > PAYLOAD_AFTER else 1
+
+
+def guard_violations(case: str, r: dict) -> list[str]:
+    """Learning trials after the guard's first action that end > 10 % above the best so far."""
+    events = (r.get("guard") or {}).get("events", [])
+    if not events:
+        return []
+    rms, out = r["rms"], []
+    for k in range(events[0]["trial"] + 1, len(rms)):
+        first = _first_learning(case, k)
+        if k <= first:
+            continue
+        bk = min(range(first, k), key=lambda i: sum(rms[i]))
+        if not all(a <= 1.1 * x for a, x in zip(rms[k], rms[bk])):
+            out.append(f"{case} trial {k}: {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} (trial {bk})")
+    return out
 
 
 def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
     """Issue 11's "what it must show", measured."""
     out = []
     feasible = [c for c in CASES if "rms" in results[c]["improved NN"] and "rms" in results[c]["PD"]]
-    below, diverge, near_ilc, guard_ok = [], [], [], []
+    below, diverge, near_ilc, guard_bad, acted = [], [], [], [], []
     for c in feasible:
         imp, pd, ilc = results[c]["improved NN"], results[c]["PD"], results[c]["ILC"]
         if imp["faults"] or len(imp["rms"]) <= trials:
             below.append(f"{c}: faulted"); diverge.append(c); continue
-        pd_ref = pd["rms"][0]
         for k in (10, trials):
+            pd_ref = pd["rms"][min(k, len(pd["rms"]) - 1)]       # PD-only at the same trial
             if not all(a < b for a, b in zip(imp["rms"][k], pd_ref)):
                 below.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs PD {_fmt(pd_ref)}")
-        kb, b = best(imp)
+        kb, b = best(imp, _first_learning(c, trials))
         if not all(a <= 1.2 * x for a, x in zip(imp["rms"][trials], b)):
             diverge.append(f"{c}: trial {trials} {_fmt(imp['rms'][trials])} vs best {_fmt(b)} (trial {kb})")
         if "rms" in ilc and len(ilc["rms"]) > 10:
             ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
             near_ilc.append((c, ratio))
-        # the guard: after it acted no learning trial more than 10 % above the best so far
-        g = imp.get("guard") or {}
-        for ev in g.get("events", []):
-            for k in range(ev["trial"] + 1, len(imp["rms"])):
-                bk = min(range(1, k), key=lambda i: sum(imp["rms"][i]))
-                if not all(a <= 1.1 * x for a, x in zip(imp["rms"][k], imp["rms"][bk])):
-                    guard_ok.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs best so far {_fmt(imp['rms'][bk])}")
-                    break
-    out.append(("improved NN below PD-only at trials 10 and %d on both joints, every feasible case" % trials,
-                not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
+        if (imp.get("guard") or {}).get("events"):
+            acted.append(c)
+        guard_bad += guard_violations(c, imp)
+    out.append(("improved NN below PD-only (same trial) at trials 10 and %d on both joints, every feasible case"
+                % trials, not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
     out.append(("no divergence: improved NN's trial %d within 1.2× its best trial" % trials, not diverge,
-                "; ".join(diverge) or "none diverges"))
+                "; ".join(diverge) or f"none of {len(feasible)} diverges"))
     within = [c for c, r in near_ilc if r <= 1.5]
     need = math.ceil(2 * len(near_ilc) / 3)
     out.append(("improved NN's trial 10 within 1.5× lag-matched ILC on both joints in ≥ 2/3 of the cases",
                 len(within) >= need,
-                f"{len(within)} of {len(near_ilc)} (need {need}); ratios: "
+                f"{len(within)} of {len(near_ilc)} (need {need}); worse joint's ratio: "
                 + ", ".join(f"{c} {r:.2f}" for c, r in near_ilc)))
     p, ct = results["paper"]["improved NN"], results["paper"]["CT"]
     if "rms" in p and "rms" in ct and len(p["rms"]) > 10 and len(ct["rms"]) > 10:
@@ -176,8 +194,11 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
             all(a <= x for a, x in zip(p["rms"][10], (0.048, 0.037)))
         out.append(("paper case: improved NN's trial 10 at or below exact computed torque (issue: 0.048 / 0.037)",
                     ok, f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
-    out.append(("regression guard: no learning trial more than 10 % above the best so far after it acts",
-                not guard_ok, "; ".join(guard_ok) or "held in every case where it acted"))
+    out.append(("regression guard: no learning trial more than 10 % above the best so far after it acts "
+                "(payload case: best so far counted from the first trial after the change)",
+                not guard_bad, "; ".join(guard_bad) or
+                (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
+                 else "the guard did not act in any case")))
     return out
 
 

@@ -97,6 +97,10 @@ class NeuralNetworkController(Controller):
         self.nominal_model = self.model.model
         self.sensitivity = Sensitivity(ctl["sensitivity"], self.model, joints, period_s)
         self.scale = np.ones(3 * joints)
+        self._gamma0, self._lam0 = self.network.gamma.copy(), self.network.lam
+        self._anneal = float(net["anneal_trials"])     # rates × 1/(1 + k/τ), k learning trials so far
+        self._rate_factor = 1.0                         # the regression guard's factor
+        self._learning_trials = 0
 
     def _plan(self, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> None:
         if self.mode == DESIRED:      # each input in about [-1, 1]
@@ -108,6 +112,16 @@ class NeuralNetworkController(Controller):
 
     def _begin_trial(self, trial: int, ticks: int, learning: bool) -> None:
         self.sensitivity.reset()          # the sum of eq. (27) restarts with each trial
+        if learning:
+            self._learning_trials += 1
+            self._apply_rates()
+
+    def _apply_rates(self) -> None:
+        """γ, λ = the configured rates × the guard's factor × the schedule 1/(1 + k/τ)."""
+        k = self._learning_trials - 1
+        anneal = 1.0 / (1.0 + k / self._anneal) if self._anneal > 0.0 else 1.0
+        self.network.gamma[:] = self._gamma0 * (self._rate_factor * anneal)
+        self.network.lam = self._lam0 * self._rate_factor * anneal
 
     def _command(self, k: int, theta: np.ndarray, vel: np.ndarray, dt: float) -> None:
         p, net = self.pid, self.network                                         # eqs. (9), (10)
@@ -128,8 +142,8 @@ class NeuralNetworkController(Controller):
         return {"W": self.network.W, "V": self.network.V}
 
     def _scale_rate(self, factor: float) -> None:
-        self.network.gamma *= factor
-        self.network.lam *= factor
+        self._rate_factor *= factor
+        self._apply_rates()
 
     def save(self, path: Path | str, *, config_hash: str, trials_learned: int, meta: dict | None = None) -> None:
         net = self.network

@@ -31,6 +31,10 @@ VELOCITY_ERROR = Choice(["direct", "lag_matched"], "direct",
 NETWORK_INPUT = Choice(["measured", "desired"], "measured",
                        doc="fig4's input: measured [θ, θ̇] (paper) or desired [θd, θ̇d, θ̈d], scaled")
 
+NETWORK_ANNEAL = Number(0.0, min=0.0, max=1e6,
+                        doc="learning-rate schedule over trials: rates × 1/(1 + k/τ) in learning trial "
+                            "k + 1 (τ in trials; 0 = constant rates, the paper)")
+
 DYNAMICS_MODEL = Choice(["exact", "nominal"], "exact",
                         doc="model of computed_torque / idff / slotine_li's start: the robot's own "
                             "parameters, or the nominal model (controller.model_error applied)")
@@ -60,7 +64,11 @@ REGRESSION_GUARD = Mapping({
     "threshold": Number(0.1, min=0.0, doc="a trial worse than the best by more than this fraction acts"),
     "action": Choice(["lower_rate", "stop"], "lower_rate"),
     "rate_factor": Number(0.5, positive=True, max=1.0, doc="learning rates multiplied by this"),
-    "max_restores": Number(3, integer=True, min=1, doc="after this many restores learning stops"),
+    "max_restores": Number(2, integer=True, min=1,
+                           doc="at this many restores learning stops, frozen at the best state"),
+    "frozen": Choice(["replay", "hold"], "replay",
+                     doc="once stopped: every trial starts again from the best state (replay) or the "
+                         "best state is held with no learning (hold)"),
 })
 
 # trajectory keys added by issue 11 (stack.trajectory, stack.feasibility)
@@ -76,7 +84,8 @@ TRAJECTORY_KEYS = {
         "path": String("", doc="CSV of t_s, theta_d_deg_<j> [, theta_dot_d_deg_s_<j>, theta_ddot_d_deg_s2_<j>]"),
         "smoothing_s": Number(0.02, positive=True, doc="Savitzky–Golay window for missing derivatives"),
     }),
-    "feasibility": Choice(["warn", "check", "off"], "warn",
-                          doc="robot model's voltage along θd above the limit: warn (a progress line and "
-                              "summary.json's trajectory_feasible), check (refused, exit 2) or off"),
+    "feasibility": Choice(["warn", "check", "off"], "check",
+                          doc="robot model's voltage along θd above the limit: check (default: refused, "
+                              "exit 2), warn (run anyway: a progress line and summary.json's "
+                              "trajectory_feasible; `run --run-infeasible`) or off"),
 }
