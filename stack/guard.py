@@ -3,7 +3,9 @@
 After every learning trial the guard compares the trial's RMS position error per joint with the
 best learning trial so far (the trial with the lowest mean over joints of RMS / RMS of trial 0,
 the PD-only trial).  If any joint is worse than the best trial's by more than
-``controller.regression_guard.threshold`` (0.1 = 10 %), the guard
+``controller.regression_guard.threshold`` (0.1 = 10 %), and the trial is past the first
+``grace_trials`` learning trials (a network's first trials often trade one joint's error for the
+other's before both fall), the guard
 
 * restores **all** the learned state that produced the best trial, as it was when that trial
   started (``Controller.state()``: the network's W and V, an ILC table, Slotine–Li's â), and the
@@ -14,15 +16,15 @@ the PD-only trial).  If any joint is worse than the best trial's by more than
 
   - ``frozen: replay`` (default): every later trial starts again from the best state with the best
     trial's rates, so it replays the best trial (the network still adapts within the trial, as it
-    did in the best trial, but nothing is carried to the next one).  A replay that ends worse than
-    the best by more than the threshold switches to ``hold``;
+    did in the best trial, but nothing is carried to the next one);
   - ``frozen: hold``: the best state is held with no learning at all.  The network's within-trial
     adaptation is part of its performance, so a held state can track worse than the trial it
-    started (docs/learning.md measures it).
+    started (docs/learning.md measures it); for a law whose learning destroys (the diverging
+    literal eq. 27) holding is what keeps the best.
 
-If a trial that held the best state is still worse by more than the threshold, the best state no
-longer reaches its error: the plant changed (a payload), so that trial becomes the new reference
-and learning resumes (``new_baseline``).
+The guard cannot tell a regression from a change of the plant (a payload): after a change it
+freezes at the best state learned before it.  Re-run (``--weights`` resumes from the best state)
+to learn the changed plant.
 
 Each action is a line in the progress output and an entry under ``regression_guard`` in
 summary.json.  The state that produced the best trial is what a run writes as its weights when
@@ -44,8 +46,9 @@ class RegressionGuard:
         self.action = section["action"]
         self.rate_factor = float(section["rate_factor"])
         self.max_restores = int(section["max_restores"])
+        self.grace = int(section["grace_trials"])
         self.frozen_mode = section["frozen"]
-        self.stage = "learn"                 # learn -> (replay ->) hold (-> learn: the plant changed)
+        self.stage = "learn"                 # learn -> replay or hold (frozen at the best state)
         self.controller = controller
         self.learning = True                 # False: the loop does not learn (frozen: hold)
         self.best_trial: int | None = None
@@ -86,20 +89,11 @@ class RegressionGuard:
             self._set_best(trial, rms)
             return None
         worst = max(v / b - 1.0 for v, b in zip(rms, self.best_rms))
-        if worst <= self.threshold or self.best_state is None:
+        if worst <= self.threshold or self.best_state is None or trial <= self.grace:
             return None
         pct = f"{100 * worst:.0f} %"
-        if self.stage == "replay":    # the best state, replayed with its rates, misses its error: hold it
-            self.stage, self.learning = "hold", False
-            return self._event(trial, worst, "hold", f"regression guard: trial {trial} replayed the best state "
-                               f"and is {pct} worse than trial {self.best_trial}; the best state held, no learning")
-        if self.stage == "hold":      # the best state itself no longer reaches its error: the plant
-            # changed (a payload, wear), so the old best is no reference any more; start again from here
-            self._set_best(trial, rms)
-            self.stage, self.learning, self.restores = "learn", True, 0
-            return self._event(trial, worst, "new_baseline", f"regression guard: trial {trial} held the best "
-                               f"state and is still {pct} worse: the plant changed; trial {trial} is the new "
-                               f"reference, learning on")
+        if self.frozen:               # already frozen at the best state: nothing more to undo
+            return None
         self._load_best()                                          # every learned array, and its rates
         self.restores += 1
         if self.action == "stop" or self.restores >= self.max_restores:

@@ -122,6 +122,8 @@ NETWORK = Mapping({
     "seed": Number(0, integer=True, min=0),
     "input": controllers_schema.NETWORK_INPUT,
     "anneal_trials": controllers_schema.NETWORK_ANNEAL,
+    "linear": controllers_schema.NETWORK_LINEAR,
+    "linear_rate": controllers_schema.NETWORK_LINEAR_RATE,
 })
 
 SENSITIVITY = Tagged({

@@ -73,7 +73,7 @@ class _Learner:
 
 
 SECTION = {"enabled": True, "threshold": 0.1, "action": "lower_rate", "rate_factor": 0.5, "max_restores": 2,
-           "frozen": "replay"}
+           "frozen": "replay", "grace_trials": 0}
 
 
 def _trial(guard: RegressionGuard, ctl: _Learner, k: int, rms: list[float], learned: float) -> str | None:
@@ -99,21 +99,20 @@ def test_the_guard_lowers_the_rate_then_freezes_replaying_then_holding_the_best_
     assert np.array_equal(ctl.w, start2) and ctl.rate == 1.0   # the best state and the rate it ran with
     start5, note = _trial(guard, ctl, 5, [0.21, 0.21], 1.0)    # a replay within 10 %: nothing to do
     assert note is None and np.array_equal(start5, start2)
-    start6, note = _trial(guard, ctl, 6, [0.25, 0.2], 1.0)     # the replay misses: hold, no learning
-    assert np.array_equal(start6, start2) and "held" in note and not guard.learning
-    start7, note = _trial(guard, ctl, 7, [0.2, 0.2], 1.0)      # held: nothing learned
-    assert note is None and np.array_equal(ctl.w, start2)
-    assert [e["action"] for e in guard.events] == ["lower_rate", "stop", "hold"]
+    start6, note = _trial(guard, ctl, 6, [0.3, 0.3], 1.0)      # a worse replay: still the best state
+    assert note is None and np.array_equal(start6, start2) and guard.learning
+    assert [e["action"] for e in guard.events] == ["lower_rate", "stop"]
     assert guard.summary()["learning_stopped"] and guard.summary()["restores"] == 2
 
 
-def test_a_held_best_state_that_misses_its_error_means_the_plant_changed() -> None:
+def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
     ctl = _Learner()
     guard = RegressionGuard({**SECTION, "action": "stop", "frozen": "hold"}, ctl)
     _trial(guard, ctl, 0, [1.0, 1.0], 0.0)
     _trial(guard, ctl, 1, [0.2, 0.2], 1.0)
     _, note = _trial(guard, ctl, 2, [0.4, 0.2], 1.0)           # stop at once, hold trial 1's state
-    assert not guard.learning and np.array_equal(ctl.w, np.zeros(3))
-    _, note = _trial(guard, ctl, 3, [0.4, 0.3], 1.0)           # the held best misses too: new reference
-    assert "plant changed" in note and guard.learning and guard.best_trial == 3 and not guard.frozen
-    assert guard.events[-1]["action"] == "new_baseline"
+    assert "held" in note and not guard.learning and np.array_equal(ctl.w, np.zeros(3))
+    for k in (3, 4):
+        _, note = _trial(guard, ctl, k, [0.4, 0.3], 1.0)       # held: nothing learned, nothing undone
+        assert note is None and np.array_equal(ctl.w, np.zeros(3)) and not guard.learning
+    assert [e["action"] for e in guard.events] == ["stop"]

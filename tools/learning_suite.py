@@ -63,12 +63,26 @@ CASES: dict[str, tuple[str, str, list[str]]] = {
     "experiment": ("§6.3 experiment config (dead band, compensation)", EXPERIMENT, []),
 }
 
+IMPROVED = "configs/improved_network.yaml"
+
+
+def config_overrides(path: str, section: str = "controller") -> list[str]:
+    """A config file's ``section`` as dotted ``--set`` overrides (the improved network is measured
+    with exactly what configs/improved_network.yaml sets, on every case's own base config)."""
+    import yaml
+
+    def flat(prefix: str, value: object) -> list[str]:
+        if isinstance(value, dict):
+            return [x for k, v in value.items() for x in flat(f"{prefix}.{k}", v)]
+        return [f"{prefix}={json.dumps(value)}"]
+    return flat(section, yaml.safe_load((ROOT / path).read_text(encoding="utf-8"))[section])
+
+
 LAG = ["controller.velocity_error=lag_matched"]
 CONTROLLERS: dict[str, list[str]] = {
     "PD": ["controller.kind=pd"],
     "paper NN": ["controller.kind=nn"],
-    "improved NN": ["controller.kind=nn", "controller.network.input=desired", *LAG,
-                    "controller.regression_guard.enabled=true", "controller.regression_guard.threshold=0.1"],
+    "improved NN": config_overrides(IMPROVED),
     "ILC": ["controller.kind=ilc", *LAG],
     "Slotine–Li": ["controller.kind=slotine_li", "controller.dynamics_model=nominal", *LAG],
     "CT": ["controller.kind=computed_torque", "controller.dynamics_model=nominal", *LAG],
@@ -79,7 +93,7 @@ def overrides(case: str, controller: str) -> list[str]:
     sets = ["output.figures=false", "output.timeseries=false", "trajectory.feasibility=check",
             *CASES[case][2], *CONTROLLERS[controller]]
     if case == "fig3" and controller == "improved NN":          # Fig. 3's input is the error itself
-        sets = [s for s in sets if s != "controller.network.input=desired"]
+        sets = [s for s in sets if not s.startswith("controller.network.input=")]
     return sets
 
 
@@ -117,6 +131,28 @@ def run_one(job: tuple[str, str, int]) -> dict:
             "faults": [f["code"] for f in summary["faults"]],
             "guard": summary.get("regression_guard"),
             "peak_voltage": summary.get("trajectory_peak_voltage")}
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every controller's kernels once in the parent, on a
+    tiny trajectory, so the forked workers inherit them instead of each compiling its own."""
+    from stack.config import load_config
+    from stack.runner import build_runner, execute
+
+    t0 = time.perf_counter()
+    for name in CONTROLLERS:
+        sets = [s for s in overrides("paper", name)] + [
+            "trajectory.period_s=0.05", "trajectory.amplitude_deg=[0.01, 0.01]", "trajectory.feasibility=off",
+            "trials.lead_in_periods=0"]
+        execute(build_runner(load_config(ROOT / PAPER, sets)), 1)
+    return time.perf_counter() - t0
+
+
+def job_cost(job: tuple[str, str, int]) -> float:
+    """Relative cost of a run (ticks: the trajectory's period), to start the longest runs first."""
+    sets = CASES[job[0]][2]
+    period = next((float(s.split("=")[1]) for s in sets if s.startswith("trajectory.period_s=")), 2.0)
+    return period * (1.2 if job[1] in ("ILC", "Slotine–Li", "CT") else 1.0)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -280,10 +316,11 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 * **CT** - computed torque with the learning law's nominal model (the exact one where the case
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
-The suite's wall-clock time below was measured on the shared development machine while about
-eight engineers ran their builds and test suites (load average 8-16 on 2 cores): each of the two
-processes got roughly 15-50 % of a core.  On an idle 2-core machine the same 84 runs need far
-less; the < 10 min target was *not* demonstrated here.
+The suite runs its 84 runs (14 cases × 6 controllers, 30 learning trials each) in two worker
+processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent.  The
+wall-clock time below was measured on the shared development machine (2 cores shared by 4
+sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
+what the suite needs on two free cores.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
@@ -294,12 +331,17 @@ controller (docs/reproduction.md).  Comparing like with like removes that floor 
 def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
     crit = criteria(results, trials)
     lines = [DOC_HEAD, f"## Results ({trials} learning trials after trial 0; RMS error joint 1 / joint 2)\n",
-             f"Run: {meta['jobs']} processes, {meta['wall_s']:.0f} s wall-clock on {meta['cpus']} cores "
-             f"(load average {meta['load']:.1f} at the start: the machine was shared with other engineers' "
-             f"builds and tests), {meta['runs']} runs"
+             f"Run: {meta['jobs']} processes, **{meta['wall_s']:.0f} s wall-clock** on {meta['cpus']} cores "
+             f"(load average {meta['load']:.1f} at the start, {meta.get('load_end', float('nan')):.1f} at the end: "
+             f"the machine was shared with other sessions), {meta.get('cpu_s', float('nan')):.0f} CPU-s in the "
+             f"workers (÷ 2 = {meta.get('cpu_s', float('nan')) / 2:.0f} s on two free cores), warm-up "
+             f"{meta.get('warm_up_s', float('nan')):.0f} s, {meta['runs']} runs"
              + (f" (cases {', '.join(meta['merged'])} re-run and merged)" if meta.get("merged") else "") + ".\n",
              table(results, trials), "", "![learning curves](figures/learning_curves.png)", "",
              "## What issue 11 asks, measured\n", "| criterion | met | measured |", "|---|---|---|"]
+    crit.append(("the suite runs in under 10 minutes on 2 cores", meta["wall_s"] < 600,
+                 f"{meta['wall_s']:.0f} s wall-clock (2 processes, load average {meta['load']:.1f}), "
+                 f"{meta.get('cpu_s', float('nan')):.0f} CPU-s"))
     for name, ok, detail in crit:
         lines.append(f"| {name} | {'**yes**' if ok else '**no**'} | {detail} |")
     lines.append("")
@@ -327,9 +369,10 @@ def main() -> int:
     if unknown:
         print(f"unknown case {unknown[0]!r}; choose from {', '.join(CASES)}", file=sys.stderr)
         return 2
-    jobs = [(c, k, args.trials) for c in cases for k in CONTROLLERS]
+    jobs = sorted([(c, k, args.trials) for c in cases for k in CONTROLLERS], key=job_cost, reverse=True)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
+    warm_s = warm_up()
     results: dict = {c: {} for c in cases}
     previous: dict = {}
     if args.merge and Path(args.json).exists():
@@ -340,8 +383,9 @@ def main() -> int:
             last = _fmt(r["rms"][-1]) if "rms" in r else "infeasible"
             print(f"{r['case']:>10} {r['controller']:>12}: last {last}  ({r.get('wall_s', 0):.1f} s)", flush=True)
     wall = time.perf_counter() - t0
+    cpu = sum(r.get("cpu_s", 0.0) for c in results for r in results[c].values())
     meta = {"jobs": args.jobs, "wall_s": wall, "cpus": os.cpu_count(), "load": load, "runs": len(jobs),
-            "trials": args.trials}
+            "trials": args.trials, "cpu_s": cpu, "warm_up_s": warm_s, "load_end": os.getloadavg()[0]}
     if previous:                       # the other cases from the earlier run; wall time summed
         results = {**previous["results"], **results}
         old = previous["meta"]
@@ -350,7 +394,8 @@ def main() -> int:
         cases = list(results)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"meta": meta, "results": results}, indent=1))
-    print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start)")
+    print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start), "
+          f"{cpu:.0f} CPU-s in the workers, warm-up {warm_s:.0f} s")
     if set(cases) == set(CASES):
         for name, ok, detail in criteria(results, args.trials):
             print(f"[{'met' if ok else 'NOT met'}] {name}: {detail}")

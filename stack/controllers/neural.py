@@ -15,6 +15,7 @@ The learning error is the loop's e (eq. 11), lag-matched when ``controller.veloc
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -55,12 +56,16 @@ def nn_command(mode: int, e: np.ndarray, qd: np.ndarray, ad: np.ndarray, theta: 
                vel: np.ndarray, dt: float, deg: float, gains: np.ndarray, conditional: bool,
                integ: np.ndarray, saturated: np.ndarray, u_l: np.ndarray, in_scale: np.ndarray,
                x: np.ndarray, W: np.ndarray, V: np.ndarray, bipolar: bool, f: np.ndarray,
-               u_n: np.ndarray) -> None:
-    """u_l by eq. (9) and u_n = V f(W q) by eq. (10), in one kernel call (one dispatch a tick)."""
+               u_n: np.ndarray, C: np.ndarray) -> None:
+    """u_l by eq. (9) and u_n = V f(W q) by eq. (10) (+ C q, the linear path, if C has rows), in
+    one kernel call (one dispatch a tick)."""
     n = theta.shape[0]
     pid_step(e[:n], e[n:], qd[n:], dt, deg, gains, conditional, integ, saturated, u_l)
     fill_input(mode, theta, vel, qd, ad, e, in_scale, x)
     forward(x, W, V, bipolar, f, u_n)
+    for i in range(C.shape[0]):
+        for k in range(C.shape[1]):
+            u_n[k] += C[i, k] * x[i]
 
 
 @njit
@@ -68,12 +73,19 @@ def nn_adapt(kind: int, dt: float, window_s: float, theta: np.ndarray, model: np
              k: np.ndarray, coupled: bool, linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray,
              acc: np.ndarray, b: np.ndarray, e: np.ndarray, x: np.ndarray, f: np.ndarray,
              W: np.ndarray, V: np.ndarray, gamma: np.ndarray, lam: float, bipolar: bool,
-             g: np.ndarray, dv: np.ndarray, norm_max: float) -> bool:
-    """b of eq. (27), the gradient step of eqs. (12)-(21), and the projection into the weight
-    ball, in one kernel call.  False if a weight is not finite."""
+             g: np.ndarray, dv: np.ndarray, norm_max: float, C: np.ndarray, c_rate: float) -> bool:
+    """b of eq. (27), the gradient step of eqs. (12)-(21) (and ΔC_ik = c·γ_k g_k q_i, the same
+    gradient for the linear path), and the projection into the weight ball, in one kernel call.
+    False if a weight is not finite."""
     update_b(kind, dt, window_s, theta, model, k, coupled, linv, ring, ring_state, acc, b)
     learn(e, b, x, f, W, V, gamma, lam, bipolar, g, dv)
-    return project_weights(W, V, norm_max)
+    ok = True
+    for i in range(C.shape[0]):
+        for kk in range(C.shape[1]):
+            C[i, kk] += c_rate * gamma[kk] * g[kk] * x[i]
+            if not math.isfinite(C[i, kk]):
+                ok = False
+    return project_weights(W, V, norm_max) and ok
 
 
 class NeuralNetworkController(Controller):
@@ -97,6 +109,9 @@ class NeuralNetworkController(Controller):
         self.nominal_model = self.model.model
         self.sensitivity = Sensitivity(ctl["sensitivity"], self.model, joints, period_s)
         self.scale = np.ones(3 * joints)
+        # the linear path u_n += C q (network.linear; a functional-link term beside the hidden layer)
+        self.C = np.zeros((self.network.x.shape[0] if net["linear"] else 0, joints))
+        self.c_rate = float(net["linear_rate"])
         self._gamma0, self._lam0 = self.network.gamma.copy(), self.network.lam
         self._anneal = float(net["anneal_trials"])     # rates × 1/(1 + k/τ), k learning trials so far
         self._rate_factor = 1.0                         # the regression guard's factor
@@ -127,18 +142,22 @@ class NeuralNetworkController(Controller):
         p, net = self.pid, self.network                                         # eqs. (9), (10)
         nn_command(self.mode, self.e, self.qd, self.ad, theta, vel, dt, p.scale, p.gains, p.conditional,
                    p.integrator, p.saturated, p.output, self.scale, net.x, net.W, net.V, net.bipolar,
-                   net.f, net.output)
+                   net.f, net.output, self.C)
 
     def _adapt(self, k: int, theta: np.ndarray, vel: np.ndarray, dt: float, norm_max: float) -> bool:
         s, m, net = self.sensitivity, self.model, self.network                 # eqs. (12)-(27)
         if not m.closed_form:       # any RobotModel: L̄⁻¹ through the model, then the same step
             net.learn(self.e, s.update(theta, dt))
+            if self.C.shape[0]:
+                self.C += self.c_rate * np.outer(net.x, net.gamma * net._g)
             return project_weights(net.W, net.V, norm_max)
         return nn_adapt(s.kind, dt, s.window_s, theta, m.params, m.k, m.coupled, m.out, s.ring,
                         s.ring_state, s.acc, s.b, self.e, net.x, net.f, net.W, net.V, net.gamma,
-                        net.lam, net.bipolar, net._g, net._delta, norm_max)
+                        net.lam, net.bipolar, net._g, net._delta, norm_max, self.C, self.c_rate)
 
     def _state(self) -> dict[str, np.ndarray]:
+        if self.C.shape[0]:
+            return {"W": self.network.W, "V": self.network.V, "C": self.C}
         return {"W": self.network.W, "V": self.network.V}
 
     def _scale_rate(self, factor: float) -> None:
@@ -146,11 +165,15 @@ class NeuralNetworkController(Controller):
         self._apply_rates()
 
     def save(self, path: Path | str, *, config_hash: str, trials_learned: int, meta: dict | None = None) -> None:
+        if self.C.shape[0]:     # W, V and the linear path C: the controller-state format (base class)
+            return super().save(path, config_hash=config_hash, trials_learned=trials_learned, meta=meta)
         net = self.network
         save_weights(path, net.W, net.V, shape=net.shape, bias=net.bias, config_hash=config_hash,
                      trials_learned=trials_learned, **(meta or {}))
 
     def load(self, path: Path | str) -> int:
+        if self.C.shape[0]:
+            return super().load(path)
         net = self.network
         doc = load_weights(path, shape=net.shape, bias=net.bias)
         net.set_weights(doc["W"], doc["V"])

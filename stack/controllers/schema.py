@@ -35,6 +35,10 @@ NETWORK_ANNEAL = Number(0.0, min=0.0, max=1e6,
                         doc="learning-rate schedule over trials: rates × 1/(1 + k/τ) in learning trial "
                             "k + 1 (τ in trials; 0 = constant rates, the paper)")
 
+NETWORK_LINEAR = Bool(False, doc="a linear path beside the hidden layer: u_n = V f(W q) + C q, C learned "
+                                  "by the same gradient (off: the paper's network)")
+NETWORK_LINEAR_RATE = Number(1.0, min=0.0, doc="C's rate as a multiple of the output layer's γ_k")
+
 DYNAMICS_MODEL = Choice(["exact", "nominal"], "exact",
                         doc="model of computed_torque / idff / slotine_li's start: the robot's own "
                             "parameters, or the nominal model (controller.model_error applied)")
@@ -66,6 +70,7 @@ REGRESSION_GUARD = Mapping({
     "rate_factor": Number(0.5, positive=True, max=1.0, doc="learning rates multiplied by this"),
     "max_restores": Number(2, integer=True, min=1,
                            doc="at this many restores learning stops, frozen at the best state"),
+    "grace_trials": Number(0, integer=True, min=0, doc="the first learning trials are judged but never acted on"),
     "frozen": Choice(["replay", "hold"], "replay",
                      doc="once stopped: every trial starts again from the best state (replay) or the "
                          "best state is held with no learning (hold)"),
