@@ -78,11 +78,13 @@ def config_overrides(path: str, section: str = "controller") -> list[str]:
     return flat(section, yaml.safe_load((ROOT / path).read_text(encoding="utf-8"))[section])
 
 
+GUARDED = "improved NN + guard"
 LAG = ["controller.velocity_error=lag_matched"]
 CONTROLLERS: dict[str, list[str]] = {
     "PD": ["controller.kind=pd"],
     "paper NN": ["controller.kind=nn"],
     "improved NN": config_overrides(IMPROVED),
+    GUARDED: [*config_overrides(IMPROVED), "controller.regression_guard.enabled=true"],
     "ILC": ["controller.kind=ilc", *LAG],
     "Slotine–Li": ["controller.kind=slotine_li", "controller.dynamics_model=nominal", *LAG],
     "CT": ["controller.kind=computed_torque", "controller.dynamics_model=nominal", *LAG],
@@ -92,7 +94,7 @@ CONTROLLERS: dict[str, list[str]] = {
 def overrides(case: str, controller: str) -> list[str]:
     sets = ["output.figures=false", "output.timeseries=false", "trajectory.feasibility=check",
             *CASES[case][2], *CONTROLLERS[controller]]
-    if case == "fig3" and controller == "improved NN":          # Fig. 3's input is the error itself
+    if case == "fig3" and controller.startswith("improved NN"):   # Fig. 3's input is the error itself
         sets = [s for s in sets if not s.startswith("controller.network.input=")]
     return sets
 
@@ -211,9 +213,11 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
         if "rms" in ilc and len(ilc["rms"]) > 10:
             ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
             near_ilc.append((c, ratio))
-        if (imp.get("guard") or {}).get("events"):
-            acted.append(c)
-        guard_bad += guard_violations(c, imp)
+        guarded = results[c].get(GUARDED, {})
+        if "rms" in guarded:
+            if (guarded.get("guard") or {}).get("events"):
+                acted.append(c)
+            guard_bad += guard_violations(c, guarded)
     out.append(("improved NN below PD-only (same trial) at trials 10 and %d on both joints, every feasible case"
                 % trials, not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
     out.append(("no divergence: improved NN's trial %d within 1.2× its best trial" % trials, not diverge,
@@ -230,7 +234,7 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
             all(a <= x for a, x in zip(p["rms"][10], (0.048, 0.037)))
         out.append(("paper case: improved NN's trial 10 at or below exact computed torque (issue: 0.048 / 0.037)",
                     ok, f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
-    out.append(("regression guard: no learning trial more than 10 % above the best so far after it acts "
+    out.append((f"regression guard ({GUARDED}): no learning trial more than 10 % above the best so far after it acts "
                 "(payload case: best so far counted from the first trial after the change)",
                 not guard_bad, "; ".join(guard_bad) or
                 (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
@@ -271,7 +275,8 @@ def figure(results: dict, path: Path) -> None:
     cols = 4
     nrows = math.ceil(len(CASES) / cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.0 * nrows), sharex=True)
-    colors = dict(zip(CONTROLLERS, ["k", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange"]))
+    colors = dict(zip(CONTROLLERS, ["k", "tab:blue", "tab:red", "tab:pink", "tab:green", "tab:purple",
+                                    "tab:orange"]))
     for ax, (c, (title, _, _)) in zip(axes.ravel(), CASES.items()):
         for name in CONTROLLERS:
             r = results[c][name]
@@ -308,15 +313,19 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 * **paper NN** - the paper's PD + network as `configs/paper_simulation.yaml` reads it (measured
   input [θ, θ̇], θ̇d compared directly with the estimate).
 * **improved NN** - `configs/improved_network.yaml`: the network's input is the desired state
-  [θd, θ̇d, θ̈d] (scaled by its peaks), the velocity error is lag-matched (θ̇d delayed by the
-  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample), and the regression
-  guard is on (a trial > 10 % worse than the best restores the best weights and halves the rates).
+  [θd, θ̇d, θ̈d] (scaled by its peaks), a linear path beside the hidden layer (u_n = V f(W q) + C q,
+  C learned by the same gradient), and the velocity error is lag-matched (θ̇d delayed by the
+  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample).  Regression guard off.
+* **improved NN + guard** - the same with the regression guard on (`stack/guard.py`: a trial more
+  than 10 % worse than the best on a joint, after 5 grace trials, restores the best trial's
+  learned state and rates and halves the rates; the second time learning stops and every later
+  trial replays the best state).
 * **ILC** - PD-type Arimoto ILC with a zero-phase Q filter (20 Hz), lag-matched.
 * **Slotine–Li** - adaptive control in voltage form, 9 parameters, lag-matched.
 * **CT** - computed torque with the learning law's nominal model (the exact one where the case
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
-The suite runs its 84 runs (14 cases × 6 controllers, 30 learning trials each) in two worker
+The suite runs its 98 runs (14 cases × 7 controllers, 30 learning trials each) in two worker
 processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent.  The
 wall-clock time below was measured on the shared development machine (2 cores shared by 4
 sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
