@@ -331,6 +331,18 @@ wall-clock time below was measured on the shared development machine (2 cores sh
 sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
 what the suite needs on two free cores.
 
+Why the guard is off in `configs/improved_network.yaml`: restoring the best trial's learned state
+(W, V, C and the rates it ran with) does not bring its error back.  Measured (learning-model error
+±50 %, the trial after the guard froze learning, every trial starting from the identical W, V, C
+and rates): joint 1 repeats to 4 digits (0.0335°) but joint 2 grows 0.041 → 0.057 → 0.067 →
+0.074° while θ2 at the start of the trial drifts −0.00155 → −0.00230 rad.  The plant carries state
+across trials that no controller restore brings back (our reading: joint 2's weak PD, 0.1 V/deg,
+against 0.4 V of Coulomb friction leaves a position offset that only the learned term removes),
+and a +5 kg payload looks to the guard exactly like a regression, so it freezes at the pre-payload
+state.  Holding the best state with no learning (`frozen: hold`) is worse still: the network's
+adaptation within a trial is part of its performance (the network without the linear path, paper
+case, learning stopped after trial 10: joint 2 0.028° → 0.045°).  The "improved NN + guard" rows below measure the guard on every case.
+
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
 controller (docs/reproduction.md).  Comparing like with like removes that floor for all of them.
