@@ -63,12 +63,28 @@ CASES: dict[str, tuple[str, str, list[str]]] = {
     "experiment": ("§6.3 experiment config (dead band, compensation)", EXPERIMENT, []),
 }
 
+IMPROVED = "configs/improved_network.yaml"
+
+
+def config_overrides(path: str, section: str = "controller") -> list[str]:
+    """A config file's ``section`` as dotted ``--set`` overrides (the improved network is measured
+    with exactly what configs/improved_network.yaml sets, on every case's own base config)."""
+    import yaml
+
+    def flat(prefix: str, value: object) -> list[str]:
+        if isinstance(value, dict):
+            return [x for k, v in value.items() for x in flat(f"{prefix}.{k}", v)]
+        return [f"{prefix}={json.dumps(value)}"]
+    return flat(section, yaml.safe_load((ROOT / path).read_text(encoding="utf-8"))[section])
+
+
+GUARDED = "improved NN + guard"
 LAG = ["controller.velocity_error=lag_matched"]
 CONTROLLERS: dict[str, list[str]] = {
     "PD": ["controller.kind=pd"],
     "paper NN": ["controller.kind=nn"],
-    "improved NN": ["controller.kind=nn", "controller.network.input=desired", *LAG,
-                    "controller.regression_guard.enabled=true", "controller.regression_guard.threshold=0.1"],
+    "improved NN": config_overrides(IMPROVED),
+    GUARDED: [*config_overrides(IMPROVED), "controller.regression_guard.enabled=true"],
     "ILC": ["controller.kind=ilc", *LAG],
     "Slotine–Li": ["controller.kind=slotine_li", "controller.dynamics_model=nominal", *LAG],
     "CT": ["controller.kind=computed_torque", "controller.dynamics_model=nominal", *LAG],
@@ -78,8 +94,8 @@ CONTROLLERS: dict[str, list[str]] = {
 def overrides(case: str, controller: str) -> list[str]:
     sets = ["output.figures=false", "output.timeseries=false", "trajectory.feasibility=check",
             *CASES[case][2], *CONTROLLERS[controller]]
-    if case == "fig3" and controller == "improved NN":          # Fig. 3's input is the error itself
-        sets = [s for s in sets if s != "controller.network.input=desired"]
+    if case == "fig3" and controller.startswith("improved NN"):   # Fig. 3's input is the error itself
+        sets = [s for s in sets if not s.startswith("controller.network.input=")]
     return sets
 
 
@@ -100,7 +116,7 @@ def run_one(job: tuple[str, str, int]) -> dict:
 
     case, controller, trials = job
     cfg = load_config(ROOT / CASES[case][1], overrides(case, controller))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         runner = build_runner(cfg)
     except ConfigError as exc:
@@ -110,12 +126,35 @@ def run_one(job: tuple[str, str, int]) -> dict:
                                   if k == PAYLOAD_AFTER else None)
     summary = execute(runner, trials)
     return {"case": case, "controller": controller, "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0,
             "rms": [t["rms_position_error_deg"] for t in summary["trials"]],
             "learning": [t["learning"] for t in summary["trials"]],
             "learned_norm": summary.get("learned_norm", 0.0),
             "faults": [f["code"] for f in summary["faults"]],
             "guard": summary.get("regression_guard"),
             "peak_voltage": summary.get("trajectory_peak_voltage")}
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) every controller's kernels once in the parent, on a
+    tiny trajectory, so the forked workers inherit them instead of each compiling its own."""
+    from stack.config import load_config
+    from stack.runner import build_runner, execute
+
+    t0 = time.perf_counter()
+    for name in CONTROLLERS:
+        sets = [s for s in overrides("paper", name)] + [
+            "trajectory.period_s=0.05", "trajectory.amplitude_deg=[0.01, 0.01]", "trajectory.feasibility=off",
+            "trials.lead_in_periods=0"]
+        execute(build_runner(load_config(ROOT / PAPER, sets)), 1)
+    return time.perf_counter() - t0
+
+
+def job_cost(job: tuple[str, str, int]) -> float:
+    """Relative cost of a run (ticks: the trajectory's period), to start the longest runs first."""
+    sets = CASES[job[0]][2]
+    period = next((float(s.split("=")[1]) for s in sets if s.startswith("trajectory.period_s=")), 2.0)
+    return period * (1.2 if job[1] in ("ILC", "Slotine–Li", "CT") else 1.0)
 
 
 # ----------------------------------------------------------------------------- evaluation
@@ -126,49 +165,68 @@ def _at(r: dict, k: int) -> list[float] | None:
     return rms[k] if k < len(rms) else None
 
 
-def best(r: dict) -> tuple[int, list[float]]:
-    """The learning trial with the lowest mean RMS (trial 0 if there is none)."""
+def best(r: dict, first: int = 1) -> tuple[int, list[float]]:
+    """The learning trial from ``first`` on with the lowest mean RMS (trial 0 if there is none)."""
     rms = r["rms"]
-    k = min(range(1, len(rms)), key=lambda i: sum(rms[i]), default=0)
+    k = min(range(first, len(rms)), key=lambda i: sum(rms[i]), default=0)
     return k, rms[k]
+
+
+def _first_learning(case: str, k: int) -> int:
+    """The first trial that counts for "best so far" at trial k: 1, or the first trial after the
+    plant changed (the payload case: the best before the change is no reference after it)."""
+    return PAYLOAD_AFTER + 1 if case == "payload" and k > PAYLOAD_AFTER else 1
+
+
+def guard_violations(case: str, r: dict) -> list[str]:
+    """Learning trials after the guard's first action that end > 10 % above the best so far."""
+    events = (r.get("guard") or {}).get("events", [])
+    if not events:
+        return []
+    rms, out = r["rms"], []
+    for k in range(events[0]["trial"] + 1, len(rms)):
+        first = _first_learning(case, k)
+        if k <= first:
+            continue
+        bk = min(range(first, k), key=lambda i: sum(rms[i]))
+        if not all(a <= 1.1 * x for a, x in zip(rms[k], rms[bk])):
+            out.append(f"{case} trial {k}: {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} (trial {bk})")
+    return out
 
 
 def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
     """Issue 11's "what it must show", measured."""
     out = []
     feasible = [c for c in CASES if "rms" in results[c]["improved NN"] and "rms" in results[c]["PD"]]
-    below, diverge, near_ilc, guard_ok = [], [], [], []
+    below, diverge, near_ilc, guard_bad, acted = [], [], [], [], []
     for c in feasible:
         imp, pd, ilc = results[c]["improved NN"], results[c]["PD"], results[c]["ILC"]
         if imp["faults"] or len(imp["rms"]) <= trials:
             below.append(f"{c}: faulted"); diverge.append(c); continue
-        pd_ref = pd["rms"][0]
         for k in (10, trials):
+            pd_ref = pd["rms"][min(k, len(pd["rms"]) - 1)]       # PD-only at the same trial
             if not all(a < b for a, b in zip(imp["rms"][k], pd_ref)):
                 below.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs PD {_fmt(pd_ref)}")
-        kb, b = best(imp)
+        kb, b = best(imp, _first_learning(c, trials))
         if not all(a <= 1.2 * x for a, x in zip(imp["rms"][trials], b)):
             diverge.append(f"{c}: trial {trials} {_fmt(imp['rms'][trials])} vs best {_fmt(b)} (trial {kb})")
         if "rms" in ilc and len(ilc["rms"]) > 10:
             ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
             near_ilc.append((c, ratio))
-        # the guard: after it acted no learning trial more than 10 % above the best so far
-        g = imp.get("guard") or {}
-        for ev in g.get("events", []):
-            for k in range(ev["trial"] + 1, len(imp["rms"])):
-                bk = min(range(1, k), key=lambda i: sum(imp["rms"][i]))
-                if not all(a <= 1.1 * x for a, x in zip(imp["rms"][k], imp["rms"][bk])):
-                    guard_ok.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs best so far {_fmt(imp['rms'][bk])}")
-                    break
-    out.append(("improved NN below PD-only at trials 10 and %d on both joints, every feasible case" % trials,
-                not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
+        guarded = results[c].get(GUARDED, {})
+        if "rms" in guarded:
+            if (guarded.get("guard") or {}).get("events"):
+                acted.append(c)
+            guard_bad += guard_violations(c, guarded)
+    out.append(("improved NN below PD-only (same trial) at trials 10 and %d on both joints, every feasible case"
+                % trials, not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
     out.append(("no divergence: improved NN's trial %d within 1.2× its best trial" % trials, not diverge,
-                "; ".join(diverge) or "none diverges"))
+                "; ".join(diverge) or f"none of {len(feasible)} diverges"))
     within = [c for c, r in near_ilc if r <= 1.5]
     need = math.ceil(2 * len(near_ilc) / 3)
     out.append(("improved NN's trial 10 within 1.5× lag-matched ILC on both joints in ≥ 2/3 of the cases",
                 len(within) >= need,
-                f"{len(within)} of {len(near_ilc)} (need {need}); ratios: "
+                f"{len(within)} of {len(near_ilc)} (need {need}); worse joint's ratio: "
                 + ", ".join(f"{c} {r:.2f}" for c, r in near_ilc)))
     p, ct = results["paper"]["improved NN"], results["paper"]["CT"]
     if "rms" in p and "rms" in ct and len(p["rms"]) > 10 and len(ct["rms"]) > 10:
@@ -176,8 +234,11 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
             all(a <= x for a, x in zip(p["rms"][10], (0.048, 0.037)))
         out.append(("paper case: improved NN's trial 10 at or below exact computed torque (issue: 0.048 / 0.037)",
                     ok, f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
-    out.append(("regression guard: no learning trial more than 10 % above the best so far after it acts",
-                not guard_ok, "; ".join(guard_ok) or "held in every case where it acted"))
+    out.append((f"regression guard ({GUARDED}): no learning trial more than 10 % above the best so far after it acts "
+                "(payload case: best so far counted from the first trial after the change)",
+                not guard_bad, "; ".join(guard_bad) or
+                (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
+                 else "the guard did not act in any case")))
     return out
 
 
@@ -214,7 +275,8 @@ def figure(results: dict, path: Path) -> None:
     cols = 4
     nrows = math.ceil(len(CASES) / cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.0 * nrows), sharex=True)
-    colors = dict(zip(CONTROLLERS, ["k", "tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange"]))
+    colors = dict(zip(CONTROLLERS, ["k", "tab:blue", "tab:red", "tab:pink", "tab:green", "tab:purple",
+                                    "tab:orange"]))
     for ax, (c, (title, _, _)) in zip(axes.ravel(), CASES.items()):
         for name in CONTROLLERS:
             r = results[c][name]
@@ -251,18 +313,35 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 * **paper NN** - the paper's PD + network as `configs/paper_simulation.yaml` reads it (measured
   input [θ, θ̇], θ̇d compared directly with the estimate).
 * **improved NN** - `configs/improved_network.yaml`: the network's input is the desired state
-  [θd, θ̇d, θ̈d] (scaled by its peaks), the velocity error is lag-matched (θ̇d delayed by the
-  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample), and the regression
-  guard is on (a trial > 10 % worse than the best restores the best weights and halves the rates).
+  [θd, θ̇d, θ̈d] (scaled by its peaks), a linear path beside the hidden layer (u_n = V f(W q) + C q,
+  C learned by the same gradient), and the velocity error is lag-matched (θ̇d delayed by the
+  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample).  Regression guard off.
+* **improved NN + guard** - the same with the regression guard on (`stack/guard.py`: a trial more
+  than 10 % worse than the best on a joint, after 5 grace trials, restores the best trial's
+  learned state and rates and halves the rates; the second time learning stops and every later
+  trial replays the best state).
 * **ILC** - PD-type Arimoto ILC with a zero-phase Q filter (20 Hz), lag-matched.
 * **Slotine–Li** - adaptive control in voltage form, 9 parameters, lag-matched.
 * **CT** - computed torque with the learning law's nominal model (the exact one where the case
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
-The suite's wall-clock time below was measured on the shared development machine while about
-eight engineers ran their builds and test suites (load average 8-16 on 2 cores): each of the two
-processes got roughly 15-50 % of a core.  On an idle 2-core machine the same 84 runs need far
-less; the < 10 min target was *not* demonstrated here.
+The suite runs its 98 runs (14 cases × 7 controllers, 30 learning trials each) in two worker
+processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent.  The
+wall-clock time below was measured on the shared development machine (2 cores shared by 4
+sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
+what the suite needs on two free cores.
+
+Why the guard is off in `configs/improved_network.yaml`: restoring the best trial's learned state
+(W, V, C and the rates it ran with) does not bring its error back.  Measured (learning-model error
+±50 %, the trial after the guard froze learning, every trial starting from the identical W, V, C
+and rates): joint 1 repeats to 4 digits (0.0335°) but joint 2 grows 0.041 → 0.057 → 0.067 →
+0.074° while θ2 at the start of the trial drifts −0.00155 → −0.00230 rad.  The plant carries state
+across trials that no controller restore brings back (our reading: joint 2's weak PD, 0.1 V/deg,
+against 0.4 V of Coulomb friction leaves a position offset that only the learned term removes),
+and a +5 kg payload looks to the guard exactly like a regression, so it freezes at the pre-payload
+state.  Holding the best state with no learning (`frozen: hold`) is worse still: the network's
+adaptation within a trial is part of its performance (the network without the linear path, paper
+case, learning stopped after trial 10: joint 2 0.028° → 0.045°).  The "improved NN + guard" rows below measure the guard on every case.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
@@ -273,12 +352,17 @@ controller (docs/reproduction.md).  Comparing like with like removes that floor 
 def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
     crit = criteria(results, trials)
     lines = [DOC_HEAD, f"## Results ({trials} learning trials after trial 0; RMS error joint 1 / joint 2)\n",
-             f"Run: {meta['jobs']} processes, {meta['wall_s']:.0f} s wall-clock on {meta['cpus']} cores "
-             f"(load average {meta['load']:.1f} at the start: the machine was shared with other engineers' "
-             f"builds and tests), {meta['runs']} runs"
+             f"Run: {meta['jobs']} processes, **{meta['wall_s']:.0f} s wall-clock** on {meta['cpus']} cores "
+             f"(load average {meta['load']:.1f} at the start, {meta.get('load_end', float('nan')):.1f} at the end: "
+             f"the machine was shared with other sessions), {meta.get('cpu_s', float('nan')):.0f} CPU-s in the "
+             f"workers (÷ 2 = {meta.get('cpu_s', float('nan')) / 2:.0f} s on two free cores), warm-up "
+             f"{meta.get('warm_up_s', float('nan')):.0f} s, {meta['runs']} runs"
              + (f" (cases {', '.join(meta['merged'])} re-run and merged)" if meta.get("merged") else "") + ".\n",
              table(results, trials), "", "![learning curves](figures/learning_curves.png)", "",
              "## What issue 11 asks, measured\n", "| criterion | met | measured |", "|---|---|---|"]
+    crit.append(("the suite runs in under 10 minutes on 2 cores", meta["wall_s"] < 600,
+                 f"{meta['wall_s']:.0f} s wall-clock (2 processes, load average {meta['load']:.1f}), "
+                 f"{meta.get('cpu_s', float('nan')):.0f} CPU-s"))
     for name, ok, detail in crit:
         lines.append(f"| {name} | {'**yes**' if ok else '**no**'} | {detail} |")
     lines.append("")
@@ -306,9 +390,10 @@ def main() -> int:
     if unknown:
         print(f"unknown case {unknown[0]!r}; choose from {', '.join(CASES)}", file=sys.stderr)
         return 2
-    jobs = [(c, k, args.trials) for c in cases for k in CONTROLLERS]
+    jobs = sorted([(c, k, args.trials) for c in cases for k in CONTROLLERS], key=job_cost, reverse=True)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
+    warm_s = warm_up()
     results: dict = {c: {} for c in cases}
     previous: dict = {}
     if args.merge and Path(args.json).exists():
@@ -319,8 +404,9 @@ def main() -> int:
             last = _fmt(r["rms"][-1]) if "rms" in r else "infeasible"
             print(f"{r['case']:>10} {r['controller']:>12}: last {last}  ({r.get('wall_s', 0):.1f} s)", flush=True)
     wall = time.perf_counter() - t0
+    cpu = sum(r.get("cpu_s", 0.0) for c in results for r in results[c].values())
     meta = {"jobs": args.jobs, "wall_s": wall, "cpus": os.cpu_count(), "load": load, "runs": len(jobs),
-            "trials": args.trials}
+            "trials": args.trials, "cpu_s": cpu, "warm_up_s": warm_s, "load_end": os.getloadavg()[0]}
     if previous:                       # the other cases from the earlier run; wall time summed
         results = {**previous["results"], **results}
         old = previous["meta"]
@@ -329,7 +415,8 @@ def main() -> int:
         cases = list(results)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"meta": meta, "results": results}, indent=1))
-    print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start)")
+    print(f"\n{len(jobs)} runs in {wall:.0f} s wall-clock ({args.jobs} processes, load average {load:.1f} at start), "
+          f"{cpu:.0f} CPU-s in the workers, warm-up {warm_s:.0f} s")
     if set(cases) == set(CASES):
         for name, ok, detail in criteria(results, args.trials):
             print(f"[{'met' if ok else 'NOT met'}] {name}: {detail}")
