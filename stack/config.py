@@ -329,17 +329,18 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 
 
 def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
-                driver: str | None = None) -> dict:
+                driver: str | None = None, raw: dict | None = None) -> dict:
     """Load, merge, override and validate a config; returns the resolved config (plain dicts).
 
     The one validation path of ``check`` and ``run``: the schema, the driver's options (validated
     by the driver and stored with their defaults filled), the robot-less rule and the memory
     estimate.  ``driver`` (``--driver``) switches to another driver, whose options start empty (the
-    config's belong to the old driver) and take the ``overrides``.
+    config's belong to the old driver) and take the ``overrides``.  ``raw``: ``load_raw(path)``
+    done once already (a sweep loads one file with many overrides; it is not modified).
     """
     from stack.schema import validate
 
-    raw = load_raw(path)
+    raw = load_raw(path) if raw is None else raw
     if driver is not None:
         if not isinstance(driver, str) or not driver.strip():
             raise ConfigError(f"expected a driver name, got {_show(driver)}", "--driver")

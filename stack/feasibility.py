@@ -11,11 +11,16 @@ same in one progress line and summary.json's ``trajectory_feasible``; ``off`` sk
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from stack.errors import ConfigError
 from stack.robot import RobotModel
 from stack.trajectory import Trajectory
+
+
+_PEAKS: dict[str, np.ndarray] = {}     # peak voltages by (robot, trajectory, limits) sections
 
 
 def peak_voltage(model: RobotModel, traj: Trajectory, period_s: float) -> np.ndarray:
@@ -46,7 +51,12 @@ def check_feasible(cfg: dict, model: RobotModel, traj: Trajectory,
     mode = cfg["trajectory"]["feasibility"]
     if mode == "off":
         return np.zeros(model.joints), None
-    peak = peak_voltage(model, traj, float(cfg["robot"]["period_s"]))
+    key = json.dumps([cfg["robot"], cfg["trajectory"], [float(v) for v in volt_limit]], sort_keys=True, default=str)
+    if key not in _PEAKS:            # a sweep builds many runners of one robot and trajectory
+        if len(_PEAKS) > 256:
+            _PEAKS.clear()
+        _PEAKS[key] = peak_voltage(model, traj, float(cfg["robot"]["period_s"]))
+    peak = _PEAKS[key].copy()
     message = infeasibility(peak, volt_limit)
     if message and mode == "check":
         raise ConfigError(f"{message}; set trajectory.feasibility=warn to run anyway", "trajectory.feasibility")

@@ -138,6 +138,9 @@ class ControlLoop:
         self._last_time = 0.0
         self._all_fresh = np.ones(n, dtype=np.bool_)
         self._none_fresh = np.zeros(n, dtype=np.bool_)
+        # run a segment in one compiled call where the loop allows it (stack.batch: the in-process
+        # simulated servo, the nn controller, no pacer, no tap); False: always the per-call tick
+        self.fuse = True
 
     def warm_up(self) -> None:
         """Call every kernel of the tick once on scratch copies, so that compiling or loading the
@@ -249,16 +252,19 @@ class ControlLoop:
         one row a tick (``acc_d`` defaults to the difference of ``vel_d``).  ``nn_output`` switches
         the controller's u_n on (off: the configured PD alone), ``learning`` its learning."""
         ticks = pos_d.shape[0]
-        if acc_d is None:
-            acc_d = (np.gradient(vel_d, self.period_s, axis=0) if ticks > 1 else np.zeros_like(vel_d))
-        vel_cmp = (delayed(vel_d, acc_d, self.velocity_lag_s, self.period_s)
-                   if self.lag_matched and self.velocity_lag_s > 0.0 else vel_d)
+        acc_d, vel_cmp = self.segment_rows(vel_d, acc_d)
         n = self.n
-        rec = np.zeros((ticks, 1 + len(SIGNALS) * n))
         if not self.enabled:
-            return SegmentResult(0, 0.0, Fault(FaultCode.DRIVE_INTERNAL, None, "servo not enabled"), rec[:0])
+            return SegmentResult(0, 0.0, Fault(FaultCode.DRIVE_INTERNAL, None, "servo not enabled"),
+                                 np.zeros((0, 1 + len(SIGNALS) * n)))
         learning = learning and not self.learning_frozen
         nn_output = nn_output or learning
+        if self.fuse and pacer is None and self.tap is None and self.stop_requested is None:
+            from stack.batch.engine import fused_segment       # the compiled tick (in-process sim)
+            seg = fused_segment(self, pos_d, vel_d, vel_cmp, acc_d, nn_output, learning)
+            if seg is not None:
+                return seg
+        rec = np.zeros((ticks, 1 + len(SIGNALS) * n))
         read, write = self.io.read, self.io.write
         enc_update, est_update = self.encoder.update, self.estimator.update
         command, adapt = self.controller.command, self.controller.adapt
@@ -336,6 +342,16 @@ class ControlLoop:
             self.safe_stop(fault)
         return SegmentResult(k, wall, fault, rec[:k], pacer.report(paced_from) if pacer is not None else None,
                              [int(x) for x in self.encoder.stale - stale0])
+
+    def segment_rows(self, vel_d: np.ndarray, acc_d: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """θ̈d (the difference of ``vel_d`` when not given) and the velocity the estimate is compared
+        with (θ̇d, or θ̇d delayed by the estimator's lag: ``controller.velocity_error``)."""
+        ticks = vel_d.shape[0]
+        if acc_d is None:
+            acc_d = (np.gradient(vel_d, self.period_s, axis=0) if ticks > 1 else np.zeros_like(vel_d))
+        vel_cmp = (delayed(vel_d, acc_d, self.velocity_lag_s, self.period_s)
+                   if self.lag_matched and self.velocity_lag_s > 0.0 else vel_d)
+        return acc_d, vel_cmp
 
     def _describe(self, fault: Fault) -> Fault:
         if fault.detail:

@@ -13,7 +13,7 @@ import dataclasses
 import logging
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Generator, NamedTuple
 
 import numpy as np
 
@@ -43,6 +43,17 @@ def lead_in(traj: Trajectory, theta0: np.ndarray, ticks: int, period_s: float) -
     ds = (30 * x ** 2 - 60 * x ** 3 + 30 * x ** 4) / length
     delta = pos - theta0[None, :]
     return theta0[None, :] + s * delta, ds * delta + s * vel
+
+
+class Segment(NamedTuple):
+    """One stretch of desired rows for ``ControlLoop.run_segment`` (``acc`` None: from ``vel``)."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray | None
+    nn_output: bool
+    learning: bool
+    pacer: DeadlinePacer | None
 
 
 @dataclasses.dataclass
@@ -100,6 +111,19 @@ class TrialRunner:
 
     def run(self, learning_trials: int) -> list[TrialRecord]:
         """Enable, lead in, run trial 0 (PD only) and ``learning_trials`` learning trials."""
+        steps = self.steps(learning_trials)
+        seg: SegmentResult | None = None
+        while True:
+            try:
+                req = steps.send(seg)
+            except StopIteration:
+                return self.trials
+            seg = self.loop.run_segment(req.pos, req.vel, nn_output=req.nn_output, learning=req.learning,
+                                        pacer=req.pacer, acc_d=req.acc)
+
+    def steps(self, learning_trials: int) -> Generator[Segment, SegmentResult, None]:
+        """``run`` as a generator: yields each segment to run on the loop and takes its result, so
+        that a batch of runners can run their segments together (``stack.batch``)."""
         loop = self.loop
         if self.realtime:
             self._pacer(self.lead_in_ticks + (learning_trials + 1) * self.ticks_per_trial + 1)
@@ -109,16 +133,16 @@ class TrialRunner:
         theta0 = loop.start()
         if not loop.enabled:
             self.faults.extend(loop.faults)
-            return self.trials
+            return
         if self.lead_in_ticks:
             self.progress(f"lead-in: {self.lead_in_ticks * self.period_s:.2f} s PD-only from the measured position")
             pos, vel = lead_in(self.traj, theta0, self.lead_in_ticks, self.period_s)
-            seg = loop.run_segment(pos, vel, nn_output=False, learning=False, pacer=self._pacer(len(pos)))
+            seg = yield Segment(pos, vel, None, False, False, self._pacer(len(pos)))
             self.lead_in_pacing = seg.pacing
             if seg.fault is not None:
                 self.faults.append(seg.fault)
                 self.progress(f"lead-in stopped on fault: {seg.fault}")
-                return self.trials
+                return
         ctl = loop.controller
         ctl.plan(*self.traj.sample(np.arange(self.ticks_per_trial) * self.period_s))
         guard = self.guard
@@ -130,8 +154,7 @@ class TrialRunner:
             pos, vel, acc = self.traj.sample(t)
             ctl.begin_trial(trial, self.ticks_per_trial, learning)
             guard.before_trial(trial, learning)
-            seg = loop.run_segment(pos, vel, nn_output=output, learning=learning,
-                                   pacer=self._pacer(len(pos)), acc_d=acc)
+            seg = yield Segment(pos, vel, acc, output, learning, self._pacer(len(pos)))
             if learning and seg.ticks:
                 self.trials_learned += 1
             rec = self._summarise(trial, learning, seg)
@@ -153,7 +176,6 @@ class TrialRunner:
             for hook in self.after_trial:
                 hook(trial)
             ctl.end_trial(trial < learning_trials and not loop.learning_frozen and guard.learning)
-        return self.trials
 
     def _keep(self, rec: TrialRecord) -> None:
         """Hand the trial to the sink; keep its record only while the figures may need it

@@ -79,7 +79,9 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, d
     h2 = a3 * s2 * w1 * w1
     for j in range(2):
         w = x[2 + j]
-        fric = (p[P_DC + j] + p[P_DS + j] * math.exp(-(w / p[P_VS + j]) ** 2)) * math.tanh(w / p[P_EPS + j])
+        ds = p[P_DS + j]           # no Stribeck term (the default): the same number without the exp
+        fric = (p[P_DC + j] + (ds * math.exp(-(w / p[P_VS + j]) ** 2) if ds != 0.0 else 0.0)) \
+            * math.tanh(w / p[P_EPS + j])
         te = p[P_TE + j]
         target = p[P_K + j] * (v[j] - p[P_FV + j] * w)
         # T_e = 0: the electrical equation is algebraic and the torque follows the voltage at once
