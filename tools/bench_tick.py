@@ -1,8 +1,11 @@
 """Benchmark: the full control tick on the in-process simulated backend, with a per-stage breakdown.
 
 Measures ticks/s of ``ControlLoop.run_segment`` with learning on (plant, encoder, estimator, PID,
-network forward + learning, dead zone, safety, recording), as the median of several repeats, and
-the cost of each stage called on its own in a tight loop.  Timing on shared machines is noisy:
+network forward + learning, dead zone, safety, recording), as the median of several repeats: the
+fused tick (the batch kernel of ``stack.batch`` for one robot: one compiled call a segment) and
+the per-call tick (``loop.fuse = False``: the ServoIO methods and a dozen kernels a tick, with the
+cost of each stage called on its own in a tight loop), beside the reference measured in the same
+run: a bare hand-written pure-Python 2-link PD + RK4 loop (target: fused >= 1.0x of it).  Timing on shared machines is noisy:
 read the medians and the ratios, not single numbers.
 
     python tools/bench_tick.py [--ticks 200000] [--repeats 5] [--config configs/paper_simulation.yaml]
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import math
 import statistics
 import time
 from pathlib import Path
@@ -36,9 +40,50 @@ def _servo(cfg: dict) -> SimServoIO:
     return create(robot=cfg["robot"], **cfg["driver"]["options"])
 
 
-def full_tick(cfg: dict, ticks: int) -> float:
+def bare_loop(ticks: int, period_s: float = 0.001) -> float:
+    """The reference: a bare hand-written pure-Python 2-link PD + RK4 loop (the AdeptOne's M(θ),
+    Coriolis and viscous terms, PD on errors in degrees, one RK4 step a tick); returns ticks/s."""
+    a1, a2, a3, k1, k2, b1, b2 = 7.61, 1.27, 1.62, 15.0, 5.0, 2.0, 0.5
+    kp1, kp2, kv1, kv2 = 0.6, 0.1, 0.8, 0.3
+    amp1, amp2, w = math.radians(45.0), math.radians(30.0), 2.0 * math.pi / 2.0
+    deg = 180.0 / math.pi
+
+    def deriv(q1: float, q2: float, w1: float, w2: float, t1: float, t2: float) -> tuple:
+        c2, s2 = math.cos(q2), math.sin(q2)
+        m11, m12, m22 = a1 + 2.0 * a3 * c2, a2 + a3 * c2, a2
+        r1 = t1 + a3 * s2 * (2.0 * w1 * w2 + w2 * w2) - b1 * w1
+        r2 = t2 - a3 * s2 * w1 * w1 - b2 * w2
+        det = m11 * m22 - m12 * m12
+        return w1, w2, (m22 * r1 - m12 * r2) / det, (-m12 * r1 + m11 * r2) / det
+
+    q1 = q2 = w1 = w2 = 0.0
+    h = period_s
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        t = k * h
+        s, c = math.sin(w * t), math.cos(w * t)
+        u1 = kp1 * (amp1 * s - q1) * deg + kv1 * (amp1 * w * c - w1) * deg
+        u2 = kp2 * (amp2 * s - q2) * deg + kv2 * (amp2 * w * c - w2) * deg
+        u1 = max(-10.0, min(10.0, u1))
+        u2 = max(-10.0, min(10.0, u2))
+        t1, t2 = k1 * u1, k2 * u2
+        d1 = deriv(q1, q2, w1, w2, t1, t2)
+        d2 = deriv(q1 + 0.5 * h * d1[0], q2 + 0.5 * h * d1[1], w1 + 0.5 * h * d1[2], w2 + 0.5 * h * d1[3], t1, t2)
+        d3 = deriv(q1 + 0.5 * h * d2[0], q2 + 0.5 * h * d2[1], w1 + 0.5 * h * d2[2], w2 + 0.5 * h * d2[3], t1, t2)
+        d4 = deriv(q1 + h * d3[0], q2 + h * d3[1], w1 + h * d3[2], w2 + h * d3[3], t1, t2)
+        q1 += h / 6.0 * (d1[0] + 2.0 * d2[0] + 2.0 * d3[0] + d4[0])
+        q2 += h / 6.0 * (d1[1] + 2.0 * d2[1] + 2.0 * d3[1] + d4[1])
+        w1 += h / 6.0 * (d1[2] + 2.0 * d2[2] + 2.0 * d3[2] + d4[2])
+        w2 += h / 6.0 * (d1[3] + 2.0 * d2[3] + 2.0 * d3[3] + d4[3])
+    return ticks / (time.perf_counter() - t0)
+
+
+def full_tick(cfg: dict, ticks: int, fuse: bool = True) -> float:
+    """ticks/s of ``ControlLoop.run_segment``, learning on: the fused tick (one compiled call a
+    segment, where the loop allows it) or, ``fuse=False``, the per-call tick."""
     io = _servo(cfg)
     loop = ControlLoop(cfg, io)
+    loop.fuse = fuse
     loop.start()
     traj = Trajectory(cfg["trajectory"])
     pos, vel, _ = traj.sample(np.arange(ticks) * loop.period_s)
@@ -101,7 +146,16 @@ def main() -> None:
                     help="6-axis URDF config to measure too ('none' to skip; needs servostack[urdf])")
     args = ap.parse_args()
     cfg = load_config(args.config, args.set)
-    paper = report(cfg, args.ticks, args.repeats, 50_000, "full tick, simulated backend, learning on")
+    bare_loop(2000)
+    bare = statistics.median(bare_loop(args.ticks) for _ in range(args.repeats))
+    print(f"reference: bare pure-Python 2-link PD + RK4 loop: median {bare:,.0f} ticks/s")
+    paper = report(cfg, args.ticks, args.repeats, bare, "full tick (fused: one compiled call a segment), "
+                   "simulated backend, learning on", stages_too=False)
+    print(f"fused full tick / bare pure-Python loop: {paper / bare:.2f}x (target >= 1.0x)")
+    per_call = report(cfg, max(2000, args.ticks // 10), args.repeats, None,
+                      "full tick, per-call (loop.fuse = False: the ServoIO methods and a dozen kernels a tick)",
+                      fuse=False)
+    print(f"fused / per-call: {paper / per_call:.1f}x; per-call / bare: {per_call / bare:.2f}x")
     if args.six_axis != "none":
         try:
             import pinocchio  # noqa: F401
@@ -122,10 +176,10 @@ def main() -> None:
 
 
 def report(cfg: dict, ticks: int, repeats: int, target: float | None, title: str,
-           stages_too: bool = True) -> float:
+           stages_too: bool = True, fuse: bool = True) -> float:
     """Print the median full-tick rate (and the per-stage costs); returns the median."""
-    full_tick(cfg, 2000)                                   # compile / warm up
-    rates = [full_tick(cfg, ticks) for _ in range(repeats)]
+    full_tick(cfg, 2000, fuse)                             # compile / warm up
+    rates = [full_tick(cfg, ticks, fuse) for _ in range(repeats)]
     med = statistics.median(rates)
     print(f"{title}: median {med:,.0f} ticks/s "
           f"(min {min(rates):,.0f}, max {max(rates):,.0f}; {repeats} x {ticks:,} ticks) "
