@@ -14,9 +14,10 @@ validates exactly what ``run`` validates):
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 from importlib import metadata
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from stack.errors import ConfigError, DriveError
 from stack.servoio import ServoIO
@@ -25,8 +26,26 @@ GROUP = "servostack.drivers"
 log = logging.getLogger(__name__)
 
 
+_LOOKUP: dict[str, metadata.EntryPoint] | None = None     # set inside ``looked_up_once()``
+
+
 def available() -> dict[str, metadata.EntryPoint]:
+    if _LOOKUP is not None:
+        return _LOOKUP
     return {ep.name: ep for ep in metadata.entry_points(group=GROUP)}
+
+
+@contextlib.contextmanager
+def looked_up_once() -> Iterator[None]:
+    """Inside the block the installed drivers are looked up once (a sweep builds a thousand
+    runners; each lookup of the entry points costs tens of ms)."""
+    global _LOOKUP
+    outer = _LOOKUP
+    _LOOKUP = available()
+    try:
+        yield
+    finally:
+        _LOOKUP = outer
 
 
 def load_factory(name: str) -> Callable[..., ServoIO]:

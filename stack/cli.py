@@ -93,6 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     fr.add_argument("--out", metavar="FILE.json", help="write the fit as JSON")
     fr.add_argument("--speeds", type=_floats, metavar="RAD_S,...", default=None)
     fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
+    from stack.sweep import add_parser as add_sweep
+    COMMANDS["sweep"] = add_sweep(sub)   # servostack sweep (stack.sweep)
     from stack.cli_tools import install
     COMMANDS.update(install(p, sub))     # --version, -v, --log-level, --json; configs, drivers, plot
     return p

@@ -300,8 +300,22 @@ def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = 
     return merge(merged, data)
 
 
+_PARSED: dict[str, tuple[list[str], Any]] = {}     # parse_override's results by text (copies handed out)
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``dotted.key=VALUE`` (VALUE read as YAML) from ``--set``."""
+    if isinstance(text, str) and text in _PARSED:     # a sweep gives the same text a thousand times
+        parts, value = _PARSED[text]
+        return list(parts), copy.deepcopy(value)
+    parsed = _parse_override(text)
+    if len(_PARSED) > 4096:
+        _PARSED.clear()
+    _PARSED[text] = (list(parsed[0]), copy.deepcopy(parsed[1]))
+    return parsed
+
+
+def _parse_override(text: str) -> tuple[list[str], Any]:
     if not isinstance(text, str) or "=" not in text:
         raise ConfigError(f"expected dotted.key=VALUE, got {_show(text)}", "--set")
     key, _, raw = text.partition("=")
