@@ -192,13 +192,12 @@ def _close(runner: Any) -> None:
         runner.io.close()
 
 
-def run_point(job: tuple[str, list[str], int | None]) -> dict:
-    """One point in this process, the ordinary way (the process fallback's worker)."""
-    from stack.config import load_config
+def run_point(job: tuple[dict, int | None]) -> dict:
+    """One point's resolved config run in this process, the ordinary way (the process fallback's
+    worker); returns its summary."""
     from stack.runner import build_runner
 
-    path, sets, trials = job
-    cfg = load_config(path, sets)
+    cfg, trials = job
     runner = build_runner(cfg)
     runner.sink = _drop_record
     try:
@@ -208,14 +207,16 @@ def run_point(job: tuple[str, list[str], int | None]) -> dict:
     return runner.summary()
 
 
-def run_sweep(path: str, base: list[str], points: list[list[str]], cfgs: list[dict], trials: int | None, *,
+def run_sweep(points: list[list[str]], cfgs: list[dict], trials: int | None, *,
               engine: str = "auto", jobs: int = 2, batch: int = 256,
-              progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Run every point; the rows in point order (the same whatever the engine)."""
+              progress: Callable[[int, int], None] | None = None, numbers: list[int] | None = None) -> list[dict]:
+    """Run every point on this machine; the rows in point order (the same whatever the engine).
+    ``numbers``: the points' numbers in the whole sweep (default 0, 1, ...)."""
     from stack.batch.engine import run_trials
     from stack.runner import build_runner
 
     rows: list[dict | None] = [None] * len(points)
+    numbers = list(range(len(points))) if numbers is None else numbers
     done = 0
     on_batch = [i for i, c in enumerate(cfgs) if engine != "process" and batchable(c)]
     elsewhere = [i for i in range(len(points)) if i not in set(on_batch)]
@@ -232,23 +233,23 @@ def run_sweep(path: str, base: list[str], points: list[list[str]], cfgs: list[di
             for r in runners:
                 _close(r)
         for i, r in zip(chunk, runners):
-            rows[i] = row(i, points[i], r.summary())
+            rows[i] = row(numbers[i], points[i], r.summary())
         done += len(chunk)
         if progress:
             progress(done, len(points))
     if elsewhere:
-        jobs_list = [(path, base + points[i], trials) for i in elsewhere]
+        jobs_list = [(cfgs[i], trials) for i in elsewhere]
         if jobs > 1 and len(elsewhere) > 1:
             import multiprocessing as mp
             with mp.get_context("spawn").Pool(min(jobs, len(elsewhere))) as pool:
                 for i, summary in zip(elsewhere, pool.imap(run_point, jobs_list)):
-                    rows[i] = row(i, points[i], summary)
+                    rows[i] = row(numbers[i], points[i], summary)
                     done += 1
                     if progress:
                         progress(done, len(points))
         else:
             for i, job in zip(elsewhere, jobs_list):
-                rows[i] = row(i, points[i], run_point(job))
+                rows[i] = row(numbers[i], points[i], run_point(job))
                 done += 1
                 if progress:
                     progress(done, len(points))
@@ -336,7 +337,12 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     sw.add_argument("--out", help="results directory (default results/sweep_<config name>)")
     sw.add_argument("--engine", choices=("auto", "batch", "process"), default="auto",
                     help="auto: the batch engine where it applies, else a process per point; process: always")
-    sw.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes of the fallback")
+    sw.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                    help="processes of the fallback; Ray: workers (tasks at once)")
+    sw.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: this machine's cores; ray: Ray tasks (servostack[ray]), see docs/scale.md")
+    sw.add_argument("--address", help="Ray: the address of a running cluster (default: a local one started "
+                                      "for the sweep)")
     sw.add_argument("--batch", type=int, default=256, help="robots per compiled batch call (default 256)")
     sw.add_argument("--metric", default="rms_position_error_deg", choices=METRICS, help="the figure's metric")
     sw.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -374,18 +380,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                             trials_key="--trials" if args.trials is not None else "trials.count")
     out = validate_out(limits.check_path(args.out, "--out"), "--out") if args.out else \
         validate_out(Path("results") / f"sweep_{base_cfg['name']}", "name")
+    if args.address is not None and args.backend != "ray":
+        raise ConfigError("only with --backend ray", "--address")
     on_batch = sum(1 for c in cfgs if args.engine != "process" and batchable(c))
     t0 = time.perf_counter()
     if not args.quiet:
         print(f"servostack sweep: {base_cfg['name']}, {len(points)} points ({on_batch} on the batch engine, "
               f"{len(points) - on_batch} one process each)", file=sys.stderr, flush=True)
-    with looked_up_once():
-        rows = run_sweep(args.config, list(args.set), points, cfgs, args.trials, engine=args.engine,
-                         jobs=args.jobs, batch=args.batch, progress=None if args.quiet else _eta(t0))
+    show = None if args.quiet else _eta(t0)
+    if args.backend == "ray":
+        from stack.sweep_ray import run_ray
+        rows = run_ray(points, cfgs, args.trials, engine=args.engine, workers=args.jobs, batch=args.batch,
+                       address=args.address, progress=show)
+    else:
+        with looked_up_once():
+            rows = run_sweep(points, cfgs, args.trials, engine=args.engine, jobs=args.jobs, batch=args.batch,
+                             progress=show)
     wall = time.perf_counter() - t0
     keys = [k for k, _v in grid]
     joints = base_cfg["robot"]["joints"]
-    doc = {"kind": "servostack-sweep", "config": args.config, "config_name": base_cfg["name"],
+    doc = {"kind": "servostack-sweep", "config": args.config, "config_name": base_cfg["name"], "backend": args.backend,
            "overrides": list(args.set), "grid": {k: v for k, v in grid}, "random": args.random,
            "seed": args.seed if args.random is not None else None, "trials": args.trials,
            "points": len(rows), "on_batch_engine": on_batch, "wall_s": wall, "rows": rows}

@@ -1,0 +1,70 @@
+"""``servostack sweep --backend ray``: the sweep's points as Ray tasks (the optional ``ray`` extra).
+
+The points are cut into chunks (at most ``--batch`` points, at least one chunk per worker); each
+chunk is one Ray task that runs ``stack.sweep.run_sweep`` on the node it lands on (the batch engine
+for the points it covers, one point after another for the others) with one numba thread, and
+returns its rows.  The rows are put back in point order, so the table is the local one exactly,
+whatever the number of workers or nodes (tests/test_sweep.py).
+
+Without ``--address`` a local Ray instance is started for the sweep with ``--jobs`` CPUs and shut
+down after it; with ``--address`` (``ray://host:10001`` or ``auto``) the tasks go to that cluster,
+whose nodes need servostack installed (and any file a config names, e.g. a trajectory CSV, at the
+same path): docs/scale.md.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from stack.errors import ConfigError
+
+
+def _chunk(points: list[list[str]], cfgs: list[dict], numbers: list[int], trials: int | None, engine: str,
+           batch: int) -> list[dict]:
+    """One task: its points on this node (one numba thread: Ray gives the task one CPU)."""
+    import numba
+
+    from drivers.registry import looked_up_once
+    from stack.sweep import run_sweep
+
+    numba.set_num_threads(1)
+    with looked_up_once():
+        return run_sweep(points, cfgs, trials, engine=engine, jobs=1, batch=batch, numbers=numbers)
+
+
+def run_ray(points: list[list[str]], cfgs: list[dict], trials: int | None, *, engine: str = "auto",
+            workers: int = 2, batch: int = 256, address: str | None = None,
+            progress: Callable[[int, int], None] | None = None) -> list[dict]:
+    """Run the sweep's points as Ray tasks; the rows in point order."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("Ray is not installed (pip install 'servostack[ray]')", "--backend") from None
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1)(_chunk)
+        n = len(points)
+        size = max(1, min(batch, math.ceil(n / max(1, workers))))
+        pending = {}
+        for start in range(0, n, size):
+            idx = list(range(start, min(n, start + size)))
+            ref = task.remote([points[i] for i in idx], [cfgs[i] for i in idx], idx, trials, engine, batch)
+            pending[ref] = len(idx)
+        rows: list[dict] = []
+        done = 0
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                rows.extend(ray.get(ref))
+                done += pending.pop(ref)
+                if progress:
+                    progress(done, n)
+        return sorted(rows, key=lambda r: r["point"])
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,32 @@
+"""``servostack sweep --backend ray`` (the optional ``ray`` extra): the same table as the local
+sweep, with 2 workers on a local Ray instance.  Slow (Ray starts its processes: about a minute on
+a loaded 2-core machine), so deselected by default: ``pytest -m slow tests/test_sweep_ray.py``."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from stack.cli import main
+
+CONFIG = "configs/paper_simulation.yaml"
+ARGS = ["--grid", "controller.network.lambda=0.005,0.02", "--grid", "controller.pid.kp=[0.5,0.1],[0.6,0.12]",
+        "--grid", "controller.velocity.kind=lowpass,kalman", "--trials", "1", "--quiet",
+        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]"]
+
+
+@pytest.mark.slow
+def test_ray_sweep_with_2_workers_equals_the_local_sweep(tmp_path):
+    pytest.importorskip("ray")
+    assert main(["sweep", CONFIG, *ARGS, "--jobs", "1", "--out", str(tmp_path / "local")]) == 0
+    assert main(["sweep", CONFIG, *ARGS, "--backend", "ray", "--jobs", "2", "--out", str(tmp_path / "ray")]) == 0
+    local = json.loads((tmp_path / "local" / "summary.json").read_text())
+    ray = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert ray["backend"] == "ray" and ray["points"] == local["points"] == 8
+    assert ray["rows"] == local["rows"]
+    assert (tmp_path / "ray" / "sweep.csv").read_bytes() == (tmp_path / "local" / "sweep.csv").read_bytes()
+
+
+def test_address_without_ray_backend_is_refused(tmp_path, capsys):
+    assert main(["sweep", CONFIG, *ARGS, "--address", "auto", "--out", str(tmp_path / "s")]) == 2
+    assert "--address: only with --backend ray" in capsys.readouterr().err
