@@ -95,6 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
     from stack.sweep import add_parser as add_sweep
     COMMANDS["sweep"] = add_sweep(sub)   # servostack sweep (stack.sweep)
+    from stack.tune import add_parser as add_tune
+    COMMANDS["tune"] = add_tune(sub)     # servostack tune (stack.tune)
     from stack.cli_tools import install
     COMMANDS.update(install(p, sub))     # --version, -v, --log-level, --json; configs, drivers, plot
     return p

@@ -9,6 +9,11 @@ precomputed desired trajectory with the controller's output (u_n) and learning s
 and stops at the first fault after driving the servo to its safe state (0 V, disabled, learning
 frozen).  Data flows one way through a tick; all buffers are allocated once.
 
+Fused tick: where the loop allows it (the in-process simulated servo, the paper's nn controller,
+a low-pass velocity estimate, no pacer, no tap) ``run_segment`` runs the whole segment in one
+compiled call (``stack.batch``: the same kernels in the same order, so the same digits); a stop
+request is then seen at the next segment.  ``fuse = False`` forces the per-call tick.
+
 Freshness: the ServoIO base class says per joint whether this tick's counts are new
 (``Feedback.fresh``) and owns the one staleness rule (a joint stale for ``stale_ticks_fault``
 ticks is DRIVE_TIMEOUT).  A stale joint is predicted by the velocity estimator's model, never
