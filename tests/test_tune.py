@@ -25,7 +25,7 @@ def _tune(tmp_path, name, seed=0):
     space = tmp_path / "space.yaml"
     space.write_text(SPACE)
     out = tmp_path / name
-    assert main(["tune", CONFIG, "--space", str(space), "--trials", "6", "--batch", "3", "--learning-trials", "1",
+    assert main(["tune", CONFIG, "--space", str(space), "--trials", "5", "--batch", "3", "--learning-trials", "1",
                  "--seed", str(seed), "--quiet", "--out", str(out), *SHORT]) == 0
     return out, json.loads((out / "summary.json").read_text())
 
@@ -33,7 +33,8 @@ def _tune(tmp_path, name, seed=0):
 def test_best_fragment_reruns_to_the_reported_metric_and_the_search_is_seeded(tmp_path):
     out, doc = _tune(tmp_path, "a")
     best = doc["best"]
-    assert doc["trials"] == 6 and best["score"] == min(r["score"] for r in doc["records"])
+    scores = [r["score"] for r in doc["records"]]
+    assert doc["trials"] == 5 and best["score"] == min(scores) and best["trial"] == scores.index(min(scores))
     cfg = load_config(out / "best.yaml")
     assert cfg["controller"]["network"]["lambda"] == best["values"]["controller.network.lambda"]
     assert cfg["trajectory"]["period_s"] == 0.5
