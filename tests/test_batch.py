@@ -21,7 +21,8 @@ from stack.runner import build_runner
 
 CONFIG = "configs/paper_simulation.yaml"
 # short trials: a 0.5 s period, lead-in and trials of 500 ticks
-SHORT = ["trajectory.period_s=0.5", "trajectory.amplitude_deg=[10.0, 8.0]"]
+SHORT = ["trajectory.period_s=0.5", "trajectory.amplitude_deg=[10.0, 8.0]",
+         "trajectory.feasibility=warn"]           # saturates the ±10 V at times: the clip is tested too
 KEYS = ("ticks", "rms_position_error_deg", "max_position_error_deg", "rms_velocity_error_deg_s",
         "nn_effort_share", "rms_voltage", "learned_norm", "faults", "learning", "stale_readings")
 

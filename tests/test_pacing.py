@@ -101,6 +101,7 @@ def test_run_realtime_over_can_runs_the_drive_on_its_own_thread_and_prints_the_f
     status = main(["run", "virtual", "--trials", "1", "--out", str(tmp_path), "--realtime", "--quiet",
                    "--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
                    "--set", "trajectory.period_s=0.2", "--set", "trajectory.amplitude_deg=[1, 1]",
+                   "--set", "trajectory.feasibility=warn",
                    # generous deadlines: this machine is loaded, and the test is about the wiring
                    "--set", "driver.options.feedback_timeout_s=0.5", "--set", "driver.options.watchdog_s=1.0",
                    "--set", "driver.options.watchdog_max_s=1.0"])

@@ -68,11 +68,11 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
                   deg: float, gains: np.ndarray, conditional: bool, integ: np.ndarray,
                   saturated: np.ndarray, u_l: np.ndarray,
                   mode: int, in_scale: np.ndarray, xin: np.ndarray, W: np.ndarray, V: np.ndarray,
-                  bipolar: bool, f: np.ndarray, u_n: np.ndarray,
+                  bipolar: bool, f: np.ndarray, u_n: np.ndarray, C: np.ndarray,
                   skind: int, window_s: float, model: np.ndarray, kconst: np.ndarray, coupled: bool,
                   linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray, acc: np.ndarray,
                   b: np.ndarray, gamma: np.ndarray, lam: float, g: np.ndarray, dv: np.ndarray,
-                  norm_max: float,
+                  norm_max: float, c_rate: float,
                   limits: np.ndarray, where: np.ndarray, budget: np.ndarray, volt_limit: np.ndarray,
                   dz_on: bool, dz: np.ndarray, dz_delta: float, u_sum: np.ndarray, u: np.ndarray,
                   rec: np.ndarray, sums: np.ndarray, status: np.ndarray) -> None:
@@ -106,7 +106,7 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
         # control: eqs. (9), (10)
         if nn_output:
             nn_command(mode, e, qd, ad, theta, vel, dt, deg, gains, conditional, integ, saturated, u_l,
-                       in_scale, xin, W, V, bipolar, f, u_n)
+                       in_scale, xin, W, V, bipolar, f, u_n, C)
         else:
             pid_step(e[:n], e[n:], vd_now, dt, deg, gains, conditional, integ, saturated, u_l)
         code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
@@ -116,7 +116,7 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
             break
         if learning:                                                      # eqs. (12)-(27)
             if not nn_adapt(skind, dt, window_s, theta, model, kconst, coupled, linv, ring, ring_state,
-                            acc, b, e, xin, f, W, V, gamma, lam, bipolar, g, dv, norm_max):
+                            acc, b, e, xin, f, W, V, gamma, lam, bipolar, g, dv, norm_max, C, c_rate):
                 status[ST_FAULT] = LEARNED_NOT_FINITE
                 status[ST_JOINT] = -1
                 break
@@ -158,8 +158,8 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
               substeps, counts_per_rad, plant_bits, noise, zero, clock, dac, dac_counts, volts, io_limit,
               command, counts, enc_last, enc_total, enc_bits, rad_per_count, enc_offset, theta, fresh,
               none_fresh, stale, est_last, est_age, vel, est, qd, ad, e, deg, gains, conditional, integ,
-              saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, skind, window_s, model, kconst,
-              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, limits, where, budget,
+              saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, C, skind, window_s, model, kconst,
+              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, c_rate, limits, where, budget,
               volt_limit, dz_on, dz, dz_delta, u_sum, u, rec, sums, status):
     """``robot_segment`` for every active robot r of the batch (its rows of every array), in
     parallel over robots (``prange``)."""
@@ -173,8 +173,8 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
                       counts[r], enc_last[r], enc_total[r], enc_bits[r], rad_per_count[r], enc_offset[r],
                       theta[r], fresh, none_fresh, stale[r], est_last[r], est_age[r], vel[r], est[r],
                       qd[r], ad[r], e[r], deg[r], gains[r], conditional[r], integ[r], saturated[r], u_l[r],
-                      mode[r], in_scale[r], xin[r], W[r], V[r], bipolar[r], f[r], u_n[r],
+                      mode[r], in_scale[r], xin[r], W[r], V[r], bipolar[r], f[r], u_n[r], C[r],
                       skind[r], window_s[r], model[r], kconst[r], coupled[r], linv[r], ring[r], ring_state[r],
-                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r],
+                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r], c_rate[r],
                       limits[r], where[r], budget[r], volt_limit[r], dz_on[r], dz[r], dz_delta[r],
                       u_sum[r], u[r], rec[r], sums[r], status[r])

@@ -75,6 +75,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("bipolar", lambda L: L.controller.network.bipolar, False),
     ("f", lambda L: L.controller.network.f, True),
     ("u_n", lambda L: L.controller.network.output, True),
+    ("C", lambda L: L.controller.C, True),                 # the linear path (network.linear; 0 rows: off)
     ("skind", lambda L: L.controller.sensitivity.kind, False),
     ("window_s", lambda L: L.controller.sensitivity.window_s, False),
     ("model", lambda L: L.controller.model.params, False),
@@ -90,6 +91,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("g", lambda L: L.controller.network._g, True),
     ("dv", lambda L: L.controller.network._delta, True),
     ("norm_max", lambda L: L.controller.norm_max, False),
+    ("c_rate", lambda L: L.controller.c_rate, False),
     ("limits", lambda L: L.safety.limits, False),
     ("where", lambda L: L.safety.where, True),
     ("budget", lambda L: L.safety.nn_budget, False),
@@ -106,6 +108,7 @@ _DERIVED = {"clock", "est", "dac", "dz"}
 _SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "plant_bits": np.int64, "enc_bits": np.int64,
                  "deg": np.float64, "conditional": np.bool_, "mode": np.int64, "bipolar": np.bool_,
                  "skind": np.int64, "window_s": np.float64, "lam": np.float64, "norm_max": np.float64,
+                 "c_rate": np.float64,
                  "coupled": np.bool_, "dz_on": np.bool_, "dz_delta": np.float64}
 #: the kernel's leading arguments (per segment, not per loop state)
 SEGMENT_ARGS = ("active", "ticks", "nn_output", "learning", "pos_d", "vel_d", "vel_cmp", "acc_d")

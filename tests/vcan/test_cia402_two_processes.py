@@ -26,7 +26,7 @@ pytestmark = pytest.mark.vcan
 CONFIG = REPO / "configs" / "cia402_vcan.yaml"
 NODES = (1, 2)
 SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.amplitude_deg=[4.5,3.0]", "--set", "output.figures=false",
+         "--set", "trajectory.amplitude_deg=[4.5,3.0]", "--set", "trajectory.feasibility=warn", "--set", "output.figures=false",
          "--set", "output.timeseries=false"]
 LONG = ["--trials", "50", "--set", "trajectory.period_s=5.0", "--set", "output.figures=false",
         "--set", "output.timeseries=false"]

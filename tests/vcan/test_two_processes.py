@@ -24,7 +24,7 @@ from .conftest import CONFIG, STARTUP_S, Process, wait_for_frame
 pytestmark = pytest.mark.vcan
 
 SHORT = ["--trials", "1", "--set", "trajectory.period_s=0.5", "--set", "trials.lead_in_periods=0",
-         "--set", "trajectory.amplitude_deg=[4.5,3.0]",   # the paper's 45/30 deg in 0.5 s: following error
+         "--set", "trajectory.amplitude_deg=[4.5,3.0]", "--set", "trajectory.feasibility=warn",   # the paper's 45/30 deg in 0.5 s: following error
          "--set", "output.figures=false", "--set", "output.timeseries=false"]
 LONG = ["--trials", "50", "--set", "trajectory.period_s=5.0", "--set", "output.figures=false",
         "--set", "output.timeseries=false"]          # killed long before it could finish
