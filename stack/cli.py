@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--accept-weights-mismatch", action="store_true",
                      help="load --weights trained with another robot or controller anyway")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument("--run-infeasible", action="store_true",
+                     help="run a trajectory the robot model cannot follow within the voltage limit "
+                          "(default: refused, exit 2; = --set trajectory.feasibility=warn)")
     run.add_argument("--live", nargs="?", const="127.0.0.1:0", metavar="HOST:PORT",
                      help="serve a live view of the loop on HOST:PORT (default 127.0.0.1, any free port)")
 
@@ -93,6 +96,10 @@ def _parser() -> argparse.ArgumentParser:
     fr.add_argument("--out", metavar="FILE.json", help="write the fit as JSON")
     fr.add_argument("--speeds", type=_floats, metavar="RAD_S,...", default=None)
     fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
+    from stack.sweep import add_parser as add_sweep
+    COMMANDS["sweep"] = add_sweep(sub)   # servostack sweep (stack.sweep)
+    from stack.tune import add_parser as add_tune
+    COMMANDS["tune"] = add_tune(sub)     # servostack tune (stack.tune)
     from stack.cli_tools import install
     COMMANDS.update(install(p, sub))     # --version, -v, --log-level, --json; configs, drivers, plot
     return p

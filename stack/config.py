@@ -300,8 +300,22 @@ def load_raw(path: str | os.PathLike, _seen: tuple[Path, ...] = (), _key: str = 
     return merge(merged, data)
 
 
+_PARSED: dict[str, tuple[list[str], Any]] = {}     # parse_override's results by text (copies handed out)
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``dotted.key=VALUE`` (VALUE read as YAML) from ``--set``."""
+    if isinstance(text, str) and text in _PARSED:     # a sweep gives the same text a thousand times
+        parts, value = _PARSED[text]
+        return list(parts), copy.deepcopy(value)
+    parsed = _parse_override(text)
+    if len(_PARSED) > 4096:
+        _PARSED.clear()
+    _PARSED[text] = (list(parsed[0]), copy.deepcopy(parsed[1]))
+    return parsed
+
+
+def _parse_override(text: str) -> tuple[list[str], Any]:
     if not isinstance(text, str) or "=" not in text:
         raise ConfigError(f"expected dotted.key=VALUE, got {_show(text)}", "--set")
     key, _, raw = text.partition("=")
@@ -329,17 +343,18 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 
 
 def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
-                driver: str | None = None) -> dict:
+                driver: str | None = None, raw: dict | None = None) -> dict:
     """Load, merge, override and validate a config; returns the resolved config (plain dicts).
 
     The one validation path of ``check`` and ``run``: the schema, the driver's options (validated
     by the driver and stored with their defaults filled), the robot-less rule and the memory
     estimate.  ``driver`` (``--driver``) switches to another driver, whose options start empty (the
-    config's belong to the old driver) and take the ``overrides``.
+    config's belong to the old driver) and take the ``overrides``.  ``raw``: ``load_raw(path)``
+    done once already (a sweep loads one file with many overrides; it is not modified).
     """
     from stack.schema import validate
 
-    raw = load_raw(path)
+    raw = load_raw(path) if raw is None else raw
     if driver is not None:
         if not isinstance(driver, str) or not driver.strip():
             raise ConfigError(f"expected a driver name, got {_show(driver)}", "--driver")
