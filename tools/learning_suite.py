@@ -183,15 +183,21 @@ def guard_violations(case: str, r: dict) -> list[str]:
     events = (r.get("guard") or {}).get("events", [])
     if not events:
         return []
-    rms, out = r["rms"], []
+    rms, bad = r["rms"], []
     for k in range(events[0]["trial"] + 1, len(rms)):
         first = _first_learning(case, k)
         if k <= first:
             continue
         bk = min(range(first, k), key=lambda i: sum(rms[i]))
-        if not all(a <= 1.1 * x for a, x in zip(rms[k], rms[bk])):
-            out.append(f"{case} trial {k}: {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} (trial {bk})")
-    return out
+        worst = max(a / x for a, x in zip(rms[k], rms[bk]))
+        if worst > 1.1:
+            bad.append((worst, k, bk))
+    if not bad:
+        return []
+    worst, k, bk = max(bad)
+    return [f"{case}: {len(bad)} of {len(rms) - 1 - events[0]['trial']} trials after it acted (trial "
+            f"{events[0]['trial']}), worst trial {k} {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} "
+            f"(trial {bk}, ×{worst:.2f})"]
 
 
 def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
