@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from stack.errors import ConfigError
 from stack.jit import njit
 from stack.robot import RobotModel, robot_model_from_config
 from stack.robot.chain import forward_dynamics as chain_forward_dynamics
@@ -79,7 +80,9 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, d
     h2 = a3 * s2 * w1 * w1
     for j in range(2):
         w = x[2 + j]
-        fric = (p[P_DC + j] + p[P_DS + j] * math.exp(-(w / p[P_VS + j]) ** 2)) * math.tanh(w / p[P_EPS + j])
+        ds = p[P_DS + j]           # no Stribeck term (the default): the same number without the exp
+        fric = (p[P_DC + j] + (ds * math.exp(-(w / p[P_VS + j]) ** 2) if ds != 0.0 else 0.0)) \
+            * math.tanh(w / p[P_EPS + j])
         te = p[P_TE + j]
         target = p[P_K + j] * (v[j] - p[P_FV + j] * w)
         # T_e = 0: the electrical equation is algebraic and the torque follows the voltage at once
@@ -355,3 +358,14 @@ class SimPlant:
 
 #: the name the drivers know the plant by (it was the AdeptOne's only)
 AdeptPlant = SimPlant
+
+
+def plant_for_driver(robot: dict, substeps: int = 4, noise_counts: float = 0.0, seed: int = 0,
+                     initial_deg: list[float] | None = None) -> SimPlant:
+    """The plant of a driver's simulated servo or drive (``driver.options``: substeps, noise_counts,
+    seed, initial_deg); a plant the options cannot build is a :class:`ConfigError` naming
+    ``driver.options.substeps`` (the one option it can be)."""
+    try:
+        return SimPlant(robot, substeps, noise_counts, seed, initial_deg)
+    except ValueError as exc:
+        raise ConfigError(str(exc), "driver.options.substeps") from None
