@@ -332,7 +332,9 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
 The suite runs its 98 runs (14 cases × 7 controllers, 30 learning trials each) in two worker
-processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent.  The
+processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent (the
+network's runs take the loop's fused compiled tick, `stack.batch.engine.fused_segment`, about 5×
+the per-call tick's rate; PD, ILC, Slotine–Li and CT run the per-call tick).  The
 wall-clock time below was measured on the shared development machine (2 cores shared by 4
 sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
 what the suite needs on two free cores.
