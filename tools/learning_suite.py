@@ -351,6 +351,15 @@ state.  Holding the best state with no learning (`frozen: hold`) is worse still:
 adaptation within a trial is part of its performance (the network without the linear path, paper
 case, learning stopped after trial 10: joint 2 0.028° → 0.045°).  The "improved NN + guard" rows below measure the guard on every case.
 
+Why the network stays 10-60× above ILC: ILC learns a feed-forward table with one value per tick of
+the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in most cases);
+the network learns a function of the desired state [θd, θ̇d, θ̈d] that must hold at every point of
+the trajectory with 4 hidden nodes and a linear path, and settles at 0.01-0.04° (0.15-0.87° on
+point-to-point joint 2).  Only with a coarse or noisy encoder (σ = 8 counts; 4096 counts), where
+ILC's table learns the noise too, is it within 1.4-3× of ILC.  Tried and measured (7 cases, 30
+trials), none closer: 16 hidden nodes at a quarter of the rates, the rate schedule 1/(1 + k/τ)
+with τ = 5, 10, 20, the linear path at 0.1, 0.3 and 2× the output layer's rate, 8 hidden nodes.
+
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
 controller (docs/reproduction.md).  Comparing like with like removes that floor for all of them.
