@@ -356,7 +356,7 @@ the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on join
 the network learns a function of the desired state [θd, θ̇d, θ̈d] that must hold at every point of
 the trajectory with 4 hidden nodes and a linear path, and settles at 0.01-0.04° (0.15-0.87° on
 point-to-point joint 2).  Only with a coarse or noisy encoder (σ = 8 counts; 4096 counts), where
-ILC's table learns the noise too, is it within 1.4-3× of ILC.  Tried and measured (7 cases, 30
+ILC's table learns the noise too, is it within 1.4-3× of ILC.  Tried and measured (1 to 8 cases, 20-30
 trials), none closer: 16 hidden nodes at a quarter of the rates, the rate schedule 1/(1 + k/τ)
 with τ = 5, 10, 20, the linear path at 0.1, 0.3 and 2× the output layer's rate, 8 hidden nodes.
 
