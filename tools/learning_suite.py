@@ -183,15 +183,21 @@ def guard_violations(case: str, r: dict) -> list[str]:
     events = (r.get("guard") or {}).get("events", [])
     if not events:
         return []
-    rms, out = r["rms"], []
+    rms, bad = r["rms"], []
     for k in range(events[0]["trial"] + 1, len(rms)):
         first = _first_learning(case, k)
         if k <= first:
             continue
         bk = min(range(first, k), key=lambda i: sum(rms[i]))
-        if not all(a <= 1.1 * x for a, x in zip(rms[k], rms[bk])):
-            out.append(f"{case} trial {k}: {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} (trial {bk})")
-    return out
+        worst = max(a / x for a, x in zip(rms[k], rms[bk]))
+        if worst > 1.1:
+            bad.append((worst, k, bk))
+    if not bad:
+        return []
+    worst, k, bk = max(bad)
+    return [f"{case}: {len(bad)} of {len(rms) - 1 - events[0]['trial']} trials after it acted (trial "
+            f"{events[0]['trial']}), worst trial {k} {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} "
+            f"(trial {bk}, ×{worst:.2f})"]
 
 
 def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
@@ -326,7 +332,9 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
 The suite runs its 98 runs (14 cases × 7 controllers, 30 learning trials each) in two worker
-processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent.  The
+processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent (the
+network's runs take the loop's fused compiled tick, `stack.batch.engine.fused_segment`, about 5×
+the per-call tick's rate; PD, ILC, Slotine–Li and CT run the per-call tick).  The
 wall-clock time below was measured on the shared development machine (2 cores shared by 4
 sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
 what the suite needs on two free cores.
@@ -342,6 +350,15 @@ and a +5 kg payload looks to the guard exactly like a regression, so it freezes 
 state.  Holding the best state with no learning (`frozen: hold`) is worse still: the network's
 adaptation within a trial is part of its performance (the network without the linear path, paper
 case, learning stopped after trial 10: joint 2 0.028° → 0.045°).  The "improved NN + guard" rows below measure the guard on every case.
+
+Why the network stays 10-60× above ILC: ILC learns a feed-forward table with one value per tick of
+the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in most cases);
+the network learns a function of the desired state [θd, θ̇d, θ̈d] that must hold at every point of
+the trajectory with 4 hidden nodes and a linear path, and settles at 0.01-0.04° (0.15-0.87° on
+point-to-point joint 2).  Only with a coarse or noisy encoder (σ = 8 counts; 4096 counts), where
+ILC's table learns the noise too, is it within 1.4-3× of ILC.  Tried and measured (1 to 8 cases, 20-30
+trials), none closer: 16 hidden nodes at a quarter of the rates, the rate schedule 1/(1 + k/τ)
+with τ = 5, 10, 20, the linear path at 0.1, 0.3 and 2× the output layer's rate, 8 hidden nodes.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
