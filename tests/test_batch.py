@@ -21,7 +21,7 @@ from stack.runner import build_runner
 
 CONFIG = "configs/paper_simulation.yaml"
 # short trials: a 0.5 s period, lead-in and trials of 500 ticks
-SHORT = ["trajectory.period_s=0.5", "trajectory.amplitude_deg=[10.0, 8.0]"]
+SHORT = ["trajectory.period_s=0.5", "trajectory.amplitude_deg=[10.0, 8.0]", "trajectory.feasibility=warn"]
 KEYS = ("ticks", "rms_position_error_deg", "max_position_error_deg", "rms_velocity_error_deg_s",
         "nn_effort_share", "rms_voltage", "learned_norm", "faults", "learning", "stale_readings")
 
@@ -53,7 +53,8 @@ def _same(a, b, tol: float = 0.0) -> None:
     ["driver.options.noise_counts=3.0", "driver.options.seed=7"],
     ["controller.network.input=desired", "controller.velocity_error=lag_matched",
      "controller.deadzone.enabled=true", "controller.deadzone.right_V=[0.2, 0.1]",
-     "controller.deadzone.left_V=[-0.2, -0.1]", "controller.sensitivity.kind=literal"],
+     "controller.deadzone.left_V=[-0.2, -0.1]", "controller.sensitivity.kind=literal",
+     "controller.network.linear=true", "controller.network.anneal_trials=1.0"],
     ["controller.velocity.kind=backward_difference", "controller.structure=fig3",
      "controller.pid.ki=[0.5, 0.2]", "controller.network.bias=true", "controller.network.activation=sigmoid"],
 ])

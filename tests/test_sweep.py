@@ -14,7 +14,8 @@ from stack.runner import build_runner
 from stack.sweep import grid_points, parse_grid, split_values
 
 CONFIG = "configs/paper_simulation.yaml"
-SHORT = ["--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]"]
+SHORT = ["--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]",
+         "--set", "trajectory.feasibility=warn"]
 
 
 def test_values_split_on_top_level_commas_only():

@@ -12,7 +12,8 @@ from stack.cli import main
 CONFIG = "configs/paper_simulation.yaml"
 ARGS = ["--grid", "controller.network.lambda=0.005,0.02", "--grid", "controller.pid.kp=[0.5,0.1],[0.6,0.12]",
         "--grid", "controller.velocity.kind=lowpass,kalman", "--trials", "1", "--quiet",
-        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]"]
+        "--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]",
+        "--set", "trajectory.feasibility=warn"]
 
 
 @pytest.mark.slow

@@ -12,7 +12,8 @@ from stack.config import load_config
 from stack.runner import build_runner
 
 CONFIG = "configs/paper_simulation.yaml"
-SHORT = ["--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]"]
+SHORT = ["--set", "trajectory.period_s=0.5", "--set", "trajectory.amplitude_deg=[10.0, 8.0]",
+         "--set", "trajectory.feasibility=warn"]
 SPACE = """
 controller.network.lambda: {low: 0.001, high: 0.1, log: true}
 controller.sensitivity.window_s: {low: 0.05, high: 2.0}

@@ -14,12 +14,19 @@ axis = robot), in parallel over robots (``prange``: numba's threads, ``numba.set
 A robot that faults stops at that tick (``status``: ticks done, fault number, joint); the others
 go on.  The fused single-robot tick calls ``robot_segment`` itself (``stack.batch.engine``).
 
+The compiled code is cached on disk (``stack.jit``); since numba's cache sees changes of this file
+only, it is flushed at import when a file of a kernel it calls has changed (``_flush_when_callees_change``).
+
 Fault numbers: 1-4 are ``stack.safety.check_state``'s, 5 is a learned state that is no longer
 finite (``stack.safety.project_weights``), 6 a non-finite command at the ServoIO's write.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -72,7 +79,7 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
                   skind: int, window_s: float, model: np.ndarray, kconst: np.ndarray, coupled: bool,
                   linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray, acc: np.ndarray,
                   b: np.ndarray, gamma: np.ndarray, lam: float, g: np.ndarray, dv: np.ndarray,
-                  norm_max: float,
+                  norm_max: float, C: np.ndarray, c_rate: float,
                   limits: np.ndarray, where: np.ndarray, budget: np.ndarray, volt_limit: np.ndarray,
                   dz_on: bool, dz: np.ndarray, dz_delta: float, u_sum: np.ndarray, u: np.ndarray,
                   rec: np.ndarray, sums: np.ndarray, status: np.ndarray) -> None:
@@ -106,7 +113,7 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
         # control: eqs. (9), (10)
         if nn_output:
             nn_command(mode, e, qd, ad, theta, vel, dt, deg, gains, conditional, integ, saturated, u_l,
-                       in_scale, xin, W, V, bipolar, f, u_n)
+                       in_scale, xin, W, V, bipolar, f, u_n, C)
         else:
             pid_step(e[:n], e[n:], vd_now, dt, deg, gains, conditional, integ, saturated, u_l)
         code = check_state(theta, vel, e_pos, vd_now, u_l, u_n, limits, where)
@@ -116,7 +123,7 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
             break
         if learning:                                                      # eqs. (12)-(27)
             if not nn_adapt(skind, dt, window_s, theta, model, kconst, coupled, linv, ring, ring_state,
-                            acc, b, e, xin, f, W, V, gamma, lam, bipolar, g, dv, norm_max):
+                            acc, b, e, xin, f, W, V, gamma, lam, bipolar, g, dv, norm_max, C, c_rate):
                 status[ST_FAULT] = LEARNED_NOT_FINITE
                 status[ST_JOINT] = -1
                 break
@@ -159,8 +166,8 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
               command, counts, enc_last, enc_total, enc_bits, rad_per_count, enc_offset, theta, fresh,
               none_fresh, stale, est_last, est_age, vel, est, qd, ad, e, deg, gains, conditional, integ,
               saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, skind, window_s, model, kconst,
-              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, limits, where, budget,
-              volt_limit, dz_on, dz, dz_delta, u_sum, u, rec, sums, status):
+              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, C, c_rate, limits, where,
+              budget, volt_limit, dz_on, dz, dz_delta, u_sum, u, rec, sums, status):
     """``robot_segment`` for every active robot r of the batch (its rows of every array), in
     parallel over robots (``prange``)."""
     for r in numba.prange(active.shape[0]):
@@ -175,6 +182,64 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
                       qd[r], ad[r], e[r], deg[r], gains[r], conditional[r], integ[r], saturated[r], u_l[r],
                       mode[r], in_scale[r], xin[r], W[r], V[r], bipolar[r], f[r], u_n[r],
                       skind[r], window_s[r], model[r], kconst[r], coupled[r], linv[r], ring[r], ring_state[r],
-                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r],
+                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r], C[r], c_rate[r],
                       limits[r], where[r], budget[r], volt_limit[r], dz_on[r], dz[r], dz_delta[r],
                       u_sum[r], u[r], rec[r], sums[r], status[r])
+
+
+def _callee_files() -> list[str]:
+    """The source files of every compiled function the kernels call, directly or not (the closure
+    over the compiled functions each module's globals name)."""
+    seen: set[str] = set()
+    todo = [robot_segment]
+    files: set[str] = set()
+    while todo:
+        fn = todo.pop()
+        py = getattr(fn, "py_func", fn)
+        module = sys.modules.get(getattr(py, "__module__", ""))
+        path = getattr(module, "__file__", None)
+        if path is None or py.__qualname__ + path in seen:
+            continue
+        seen.add(py.__qualname__ + path)
+        files.add(path)
+        for name in py.__code__.co_names:
+            obj = getattr(module, name, None)
+            if hasattr(obj, "py_func"):
+                todo.append(obj)
+    return sorted(files)
+
+
+def _flush_when_callees_change() -> None:
+    """numba keys a function's on-disk cache on its own file only: a change in a function it calls
+    from another module would go unseen and the old code would run (numba issue #1833).  The
+    kernels call a dozen modules' kernels, so their cache is flushed whenever any of those files'
+    contents change (a hash kept beside the cache)."""
+    digest = hashlib.sha256()
+    for path in _callee_files():
+        try:
+            digest.update(Path(path).read_bytes())
+        except OSError:
+            return
+    stamp = digest.hexdigest()
+    for fn in (robot_segment, run_batch):
+        cache = getattr(fn, "_cache", None)
+        folder = getattr(cache, "_cache_path", None)
+        if folder is None or not hasattr(cache, "flush"):
+            continue                            # SERVOSTACK_NO_JIT: plain Python, nothing cached
+        mark = Path(folder) / f"{fn.__name__}.callees"
+        try:
+            if mark.read_text() == stamp:
+                continue
+        except OSError:
+            pass
+        try:
+            cache.flush()
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            tmp = mark.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(stamp)
+            os.replace(tmp, mark)
+        except OSError:                         # a read-only install: numba recompiles in memory
+            pass
+
+
+_flush_when_callees_change()

@@ -90,6 +90,8 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("g", lambda L: L.controller.network._g, True),
     ("dv", lambda L: L.controller.network._delta, True),
     ("norm_max", lambda L: L.controller.norm_max, False),
+    ("C", lambda L: L.controller.C, True),
+    ("c_rate", lambda L: L.controller.c_rate, False),
     ("limits", lambda L: L.safety.limits, False),
     ("where", lambda L: L.safety.where, True),
     ("budget", lambda L: L.safety.nn_budget, False),
@@ -105,7 +107,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
 _DERIVED = {"clock", "est", "dac", "dz"}
 _SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "plant_bits": np.int64, "enc_bits": np.int64,
                  "deg": np.float64, "conditional": np.bool_, "mode": np.int64, "bipolar": np.bool_,
-                 "skind": np.int64, "window_s": np.float64, "lam": np.float64, "norm_max": np.float64,
+                 "skind": np.int64, "window_s": np.float64, "lam": np.float64, "norm_max": np.float64, "c_rate": np.float64,
                  "coupled": np.bool_, "dz_on": np.bool_, "dz_delta": np.float64}
 #: the kernel's leading arguments (per segment, not per loop state)
 SEGMENT_ARGS = ("active", "ticks", "nn_output", "learning", "pos_d", "vel_d", "vel_cmp", "acc_d")
