@@ -12,7 +12,8 @@ frozen).  Data flows one way through a tick; all buffers are allocated once.
 Fused tick: where the loop allows it (the in-process simulated servo, the paper's nn controller,
 a low-pass velocity estimate, no pacer, no tap) ``run_segment`` runs the whole segment in one
 compiled call (``stack.batch``: the same kernels in the same order, so the same digits); a stop
-request is then seen at the next segment.  ``fuse = False`` forces the per-call tick.
+request is then seen at the next segment.  ``fuse = False`` (``SERVOSTACK_FUSE=0``) forces the
+per-call tick.
 
 Freshness: the ServoIO base class says per joint whether this tick's counts are new
 (``Feedback.fresh``) and owns the one staleness rule (a joint stale for ``stale_ticks_fault``
@@ -31,6 +32,7 @@ import copy
 import dataclasses
 import gc
 import math
+import os
 import time
 from typing import Callable
 
@@ -144,8 +146,9 @@ class ControlLoop:
         self._all_fresh = np.ones(n, dtype=np.bool_)
         self._none_fresh = np.zeros(n, dtype=np.bool_)
         # run a segment in one compiled call where the loop allows it (stack.batch: the in-process
-        # simulated servo, the nn controller, no pacer, no tap); False: always the per-call tick
-        self.fuse = True
+        # simulated servo, the nn controller, no pacer, no tap); False (or SERVOSTACK_FUSE=0 in the
+        # environment): always the per-call tick
+        self.fuse = os.environ.get("SERVOSTACK_FUSE", "1") != "0"
 
     def warm_up(self) -> None:
         """Call every kernel of the tick once on scratch copies, so that compiling or loading the

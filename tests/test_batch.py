@@ -120,3 +120,13 @@ def test_batch_of_64_equals_64_single_runs():
             single.summary()["trials"][-1]["rms_position_error_deg"]
     # the faulted robot is at its safe state: 0 V, disabled, learning frozen
     assert not batch[5].io.enabled and batch[5].loop.learning_frozen and not batch[5].io.applied_volts.any()
+
+
+def test_servostack_fuse_0_runs_the_per_call_tick(monkeypatch):
+    monkeypatch.setenv("SERVOSTACK_FUSE", "0")
+    runner = build_runner(load_config(CONFIG, SHORT))
+    calls = []
+    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: calls.append(1) or run_segments(*a, **k))
+    assert not runner.loop.fuse
+    runner.run(0)
+    assert not calls and len(runner.trials) == 1
