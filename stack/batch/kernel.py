@@ -14,12 +14,19 @@ axis = robot), in parallel over robots (``prange``: numba's threads, ``numba.set
 A robot that faults stops at that tick (``status``: ticks done, fault number, joint); the others
 go on.  The fused single-robot tick calls ``robot_segment`` itself (``stack.batch.engine``).
 
+The compiled code is cached on disk (``stack.jit``); since numba's cache sees changes of this file
+only, it is flushed at import when a file of a kernel it calls has changed (``_flush_when_callees_change``).
+
 Fault numbers: 1-4 are ``stack.safety.check_state``'s, 5 is a learned state that is no longer
 finite (``stack.safety.project_weights``), 6 a non-finite command at the ServoIO's write.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import sys
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -68,11 +75,11 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
                   deg: float, gains: np.ndarray, conditional: bool, integ: np.ndarray,
                   saturated: np.ndarray, u_l: np.ndarray,
                   mode: int, in_scale: np.ndarray, xin: np.ndarray, W: np.ndarray, V: np.ndarray,
-                  bipolar: bool, f: np.ndarray, u_n: np.ndarray, C: np.ndarray,
+                  bipolar: bool, f: np.ndarray, u_n: np.ndarray,
                   skind: int, window_s: float, model: np.ndarray, kconst: np.ndarray, coupled: bool,
                   linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray, acc: np.ndarray,
                   b: np.ndarray, gamma: np.ndarray, lam: float, g: np.ndarray, dv: np.ndarray,
-                  norm_max: float, c_rate: float,
+                  norm_max: float, C: np.ndarray, c_rate: float,
                   limits: np.ndarray, where: np.ndarray, budget: np.ndarray, volt_limit: np.ndarray,
                   dz_on: bool, dz: np.ndarray, dz_delta: float, u_sum: np.ndarray, u: np.ndarray,
                   rec: np.ndarray, sums: np.ndarray, status: np.ndarray) -> None:
@@ -158,9 +165,9 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
               substeps, counts_per_rad, plant_bits, noise, zero, clock, dac, dac_counts, volts, io_limit,
               command, counts, enc_last, enc_total, enc_bits, rad_per_count, enc_offset, theta, fresh,
               none_fresh, stale, est_last, est_age, vel, est, qd, ad, e, deg, gains, conditional, integ,
-              saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, C, skind, window_s, model, kconst,
-              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, c_rate, limits, where, budget,
-              volt_limit, dz_on, dz, dz_delta, u_sum, u, rec, sums, status):
+              saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, skind, window_s, model, kconst,
+              coupled, linv, ring, ring_state, acc, b, gamma, lam, g, dv, norm_max, C, c_rate, limits, where,
+              budget, volt_limit, dz_on, dz, dz_delta, u_sum, u, rec, sums, status):
     """``robot_segment`` for every active robot r of the batch (its rows of every array), in
     parallel over robots (``prange``)."""
     for r in numba.prange(active.shape[0]):
@@ -173,8 +180,66 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
                       counts[r], enc_last[r], enc_total[r], enc_bits[r], rad_per_count[r], enc_offset[r],
                       theta[r], fresh, none_fresh, stale[r], est_last[r], est_age[r], vel[r], est[r],
                       qd[r], ad[r], e[r], deg[r], gains[r], conditional[r], integ[r], saturated[r], u_l[r],
-                      mode[r], in_scale[r], xin[r], W[r], V[r], bipolar[r], f[r], u_n[r], C[r],
+                      mode[r], in_scale[r], xin[r], W[r], V[r], bipolar[r], f[r], u_n[r],
                       skind[r], window_s[r], model[r], kconst[r], coupled[r], linv[r], ring[r], ring_state[r],
-                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r], c_rate[r],
+                      acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r], C[r], c_rate[r],
                       limits[r], where[r], budget[r], volt_limit[r], dz_on[r], dz[r], dz_delta[r],
                       u_sum[r], u[r], rec[r], sums[r], status[r])
+
+
+def _callee_files() -> list[str]:
+    """The source files of every compiled function the kernels call, directly or not (the closure
+    over the compiled functions each module's globals name)."""
+    seen: set[str] = set()
+    todo = [robot_segment]
+    files: set[str] = set()
+    while todo:
+        fn = todo.pop()
+        py = getattr(fn, "py_func", fn)
+        module = sys.modules.get(getattr(py, "__module__", ""))
+        path = getattr(module, "__file__", None)
+        if path is None or py.__qualname__ + path in seen:
+            continue
+        seen.add(py.__qualname__ + path)
+        files.add(path)
+        for name in py.__code__.co_names:
+            obj = getattr(module, name, None)
+            if hasattr(obj, "py_func"):
+                todo.append(obj)
+    return sorted(files)
+
+
+def _flush_when_callees_change() -> None:
+    """numba keys a function's on-disk cache on its own file only: a change in a function it calls
+    from another module would go unseen and the old code would run (numba issue #1833).  The
+    kernels call a dozen modules' kernels, so their cache is flushed whenever any of those files'
+    contents change (a hash kept beside the cache)."""
+    digest = hashlib.sha256()
+    for path in _callee_files():
+        try:
+            digest.update(Path(path).read_bytes())
+        except OSError:
+            return
+    stamp = digest.hexdigest()
+    for fn in (robot_segment, run_batch):
+        cache = getattr(fn, "_cache", None)
+        folder = getattr(cache, "_cache_path", None)
+        if folder is None or not hasattr(cache, "flush"):
+            continue                            # SERVOSTACK_NO_JIT: plain Python, nothing cached
+        mark = Path(folder) / f"{fn.__name__}.callees"
+        try:
+            if mark.read_text() == stamp:
+                continue
+        except OSError:
+            pass
+        try:
+            cache.flush()
+            Path(folder).mkdir(parents=True, exist_ok=True)
+            tmp = mark.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(stamp)
+            os.replace(tmp, mark)
+        except OSError:                         # a read-only install: numba recompiles in memory
+            pass
+
+
+_flush_when_callees_change()
