@@ -19,7 +19,9 @@ from .test_two_processes import TOLERANT as CAN_TOLERANT
 def _emulation_allowances(command: str) -> list[str]:
     if not command.startswith("servostack run "):
         return []
-    return [*CIA402_TOLERANT, *CIA402_SHORT] if "cia402" in command else [*CAN_TOLERANT, *CAN_SHORT]
+    if "cia402" in command:     # and a longer master-heartbeat timeout: the drive saw a 2 s gap once
+        return [*CIA402_TOLERANT, *CIA402_SHORT, "--set", "driver.options.master_timeout_ms=10000"]
+    return [*CAN_TOLERANT, *CAN_SHORT]
 
 
 test_a_documented_vcan_block_runs_as_written = tier_test("vcan", _emulation_allowances)
