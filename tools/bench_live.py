@@ -54,7 +54,8 @@ def one_run(seconds: int, live: bool) -> dict:
 
 
 def tap_cost(ticks: int = 20000) -> tuple[float, float]:
-    """Simulated-time tick rate without and with the ring tap (CPU cost only, no pacing), ticks/s."""
+    """Simulated-time tick rate without and with the ring tap (CPU cost only, no pacing), ticks/s,
+    both on the per-call tick (a tap turns the fused segment kernel off, as a pacer does)."""
     import time
     from stack.config import load_config
     from stack.live.ring import Ring
@@ -67,6 +68,7 @@ def tap_cost(ticks: int = 20000) -> tuple[float, float]:
     for rep in range(3):
         for tapped in (False, True):
             runner = build_runner(cfg)
+            runner.loop.fuse = False          # a tap needs the per-call tick: compare like with like
             ring = Ring.create(runner.loop.n, 8192) if tapped else None
             if ring is not None:
                 runner.loop.tap = Tap(ring, runner)
