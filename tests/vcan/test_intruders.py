@@ -1,7 +1,8 @@
 """A second controller and a rogue SYNC source on a real SocketCAN vcan0 (issue 9), as OS processes.
 
-* a second ``servostack run`` started while one runs hears the first one's SYNC and refuses to start
-  (exit 3, "another controller is on the bus"), sending nothing; the first keeps running;
+* a second ``servostack run`` started while one runs hears the first one's SYNC, or the drives'
+  heartbeats naming another owner, and refuses to start (exit 3, "another controller is on the bus"
+  or "already enabled by another controller"), sending nothing; the first keeps running;
 * an outside controller's start-up frames (SYNC 0, DISABLE, ENABLE with its own owner token) are
   refused by the drive and stop the running controller with a ``protocol`` fault (exit 1);
 * a rogue SYNC + COMMAND(0) source at about 1 kHz stops the running controller with a ``protocol``
@@ -52,7 +53,11 @@ def test_a_second_controller_refuses_to_start_while_one_runs(
     first = _running(servostack, start, observer, node_ids, tmp_path / "first")
     second = start("second", can_run(servostack, tmp_path / "second", SHORT))
     assert second.wait(STARTUP_S) == 3, second.describe()
-    assert "another controller is on the bus" in second.output(), second.describe()
+    # it hears the first one's SYNC, or (when the drives' heartbeats come first, as under emulation)
+    # the drives' heartbeats saying another owner enabled them: either way it refuses, sending nothing
+    said = second.output()
+    assert ("another controller is on the bus" in said
+            or "already enabled by another controller" in said), second.describe()
     assert first.alive(), first.describe()                  # undisturbed: the second sent nothing
     first.signal(signal.SIGTERM)
     first.wait(120)
