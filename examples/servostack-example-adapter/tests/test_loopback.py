@@ -9,7 +9,7 @@ from drivers.registry import create_driver
 from servostack_example_adapter import LoopbackServoIO, create
 from stack import FaultCode
 
-FAST = ("output.figures=false", "trials.lead_in_periods=0", "trajectory.period_s=0.5",
+FAST = ("output.figures=false", "trials.lead_in_periods=0", "trajectory.period_s=1.0",
         "trajectory.amplitude_deg=[5, 4]")
 
 
@@ -63,4 +63,4 @@ def test_a_whole_experiment_on_the_adapter(servostack_config, tmp_path):
     from stack import api
     res = api.run(servostack_config(None, *FAST, "driver.name=example_loopback"), trials=1, out=tmp_path)
     assert res.completed and res.summary["driver"] == "example_loopback"
-    assert (tmp_path / "summary.json").is_file() and res.trials[1].theta.shape == (500, 2)
+    assert (tmp_path / "summary.json").is_file() and res.trials[1].theta.shape == (1000, 2)
