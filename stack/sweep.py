@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import itertools
 import json
 import os
 import sys
@@ -349,37 +348,55 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     return cmd_sweep
 
 
+def progress_line(t0: float, done: int, total: int, what: str) -> None:
+    """``[k/N] WHAT, elapsed, ETA`` on stderr: the progress of a sweep or a tuning run."""
+    from stack.progress import _fmt_s
+    elapsed = time.perf_counter() - t0
+    eta = "" if done >= total else f", ETA {_fmt_s(elapsed / done * (total - done))}"
+    print(f"[{done}/{total}] {what}, {_fmt_s(elapsed)}{eta}", file=sys.stderr, flush=True)
+
+
 def _eta(t0: float) -> Callable[[int, int], None]:
     def show(done: int, total: int) -> None:
-        from stack.progress import _fmt_s
-        elapsed = time.perf_counter() - t0
-        eta = "" if done >= total else f", ETA {_fmt_s(elapsed / done * (total - done))}"
-        print(f"[{done}/{total}] points done, {_fmt_s(elapsed)}{eta}", file=sys.stderr, flush=True)
+        progress_line(t0, done, total, "points done")
     return show
+
+
+def study_setup(args: argparse.Namespace, trials: int | None, trials_flag: str, prefix: str,
+                counts: Sequence[tuple[str, int, int, int]]) -> tuple[dict, Path]:
+    """The common start of ``sweep`` and ``tune``: the base config (CONFIG and ``--set``) loaded and
+    checked, the learning-trial count checked as ``trials.count`` is, each ``(flag, value, low, high)``
+    in range, and the results directory (``--out``, or ``results/<prefix>_<config name>``) validated."""
+    from stack import limits
+    from stack.config import load_config
+    from stack.outdir import validate_out
+    from stack.schema import TRIALS
+
+    limits.check_path(args.config, "config")
+    base_cfg = load_config(args.config, list(args.set))
+    if trials is not None:
+        TRIALS.fields["count"].validate(trials, trials_flag, {})
+    for flag, value, low, high in counts:
+        if not low <= value <= high:
+            raise ConfigError(f"expected {low}..{high}, got {value}", flag)
+    out = validate_out(limits.check_path(args.out, "--out"), "--out") if args.out else \
+        validate_out(Path("results") / f"{prefix}_{base_cfg['name']}", "name")
+    return base_cfg, out
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from drivers.registry import looked_up_once
     from stack import limits
-    from stack.config import load_config
-    from stack.outdir import ResultsDir, validate_out
-    from stack.schema import TRIALS
+    from stack.outdir import ResultsDir
 
-    limits.check_path(args.config, "config")
-    base_cfg = load_config(args.config, list(args.set))
-    if args.trials is not None:
-        TRIALS.fields["count"].validate(args.trials, "--trials", {})
-    for name, value, low in (("--jobs", args.jobs, 1), ("--batch", args.batch, 1)):
-        if value < low:
-            raise ConfigError(f"expected at least {low}, got {value}", name)
+    base_cfg, out = study_setup(args, args.trials, "--trials", "sweep",
+                                (("--jobs", args.jobs, 1, 100_000), ("--batch", args.batch, 1, 100_000)))
     grid = parse_grid(args.grid)
     points = grid_points(grid, args.random, args.seed)
     with looked_up_once():
         cfgs = load_points(args.config, list(args.set), grid, points)
     limits.check_run_memory(base_cfg, args.trials, False,
                             trials_key="--trials" if args.trials is not None else "trials.count")
-    out = validate_out(limits.check_path(args.out, "--out"), "--out") if args.out else \
-        validate_out(Path("results") / f"sweep_{base_cfg['name']}", "name")
     if args.address is not None and args.backend != "ray":
         raise ConfigError("only with --backend ray", "--address")
     on_batch = sum(1 for c in cfgs if args.engine != "process" and batchable(c))

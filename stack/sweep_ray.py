@@ -13,8 +13,10 @@ same path): docs/scale.md.
 """
 from __future__ import annotations
 
+import contextlib
 import math
-from typing import Callable
+import os
+from typing import Any, Callable, Iterator
 
 from stack.errors import ConfigError
 
@@ -36,17 +38,7 @@ def run_ray(points: list[list[str]], cfgs: list[dict], trials: int | None, *, en
             workers: int = 2, batch: int = 256, address: str | None = None,
             progress: Callable[[int, int], None] | None = None) -> list[dict]:
     """Run the sweep's points as Ray tasks; the rows in point order."""
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("Ray is not installed (pip install 'servostack[ray]')", "--backend") from None
-    started = not ray.is_initialized()
-    if started:
-        if address is None:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(address=address, log_to_driver=False)
-    try:
+    with ray_session(workers, address) as ray:
         task = ray.remote(num_cpus=1)(_chunk)
         n = len(points)
         size = max(1, min(batch, math.ceil(n / max(1, workers))))
@@ -65,6 +57,31 @@ def run_ray(points: list[list[str]], cfgs: list[dict], trials: int | None, *, en
                 if progress:
                     progress(done, n)
         return sorted(rows, key=lambda r: r["point"])
+
+
+def import_ray(module: str = "ray", extra: str = "ray") -> Any:
+    """``ray`` (or ``ray.tune``), or exit 2 saying which extra to install."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ConfigError(f"{module} is not installed (pip install 'servostack[{extra}]')", "--backend") from None
+
+
+@contextlib.contextmanager
+def ray_session(workers: int, address: str | None) -> Iterator[Any]:
+    """The ``ray`` module with a session: a local instance of ``workers`` CPUs started (and shut down
+    after) when none is running and no ``address`` is given, else the cluster at ``address``."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")     # no usage report home from a control stack
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+        else:
+            ray.init(address=address, log_to_driver=False, logging_level="WARNING")
+    try:
+        yield ray
     finally:
         if started:
             ray.shutdown()

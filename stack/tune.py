@@ -1,7 +1,8 @@
-"""``servostack tune``: search a space of ``--set`` values for the best metric (Optuna, batched).
+"""``servostack tune``: search a space of ``--set`` values for the best metric (Optuna batched, or Ray Tune).
 
     servostack tune CONFIG --space SPACE.yaml [--metric rms_position_error_deg] [--trials N]
                     [--learning-trials K] [--batch B] [--seed S] [--set key=VALUE ...] [--out DIR]
+                    [--backend local|ray] [--workers W] [--address ADDR]
 
 ``SPACE.yaml`` maps config keys (as ``--set`` names them) to a range or a list::
 
@@ -14,9 +15,10 @@ Optuna's TPE sampler (seeded by ``--seed``; the optional ``tune`` extra) propose
 points at a time (ask), the points run together on the batch engine (``stack.sweep.run_sweep``:
 one compiled call per segment for all of them, a process per point where the engine does not
 apply), and their metric goes back (tell).  The metric is the mean over joints of the last
-trial's ``--metric``; a point that stopped on a fault is a failed trial.  Ray Tune is not used:
-its trial-per-actor model would run one robot per process, where the batch engine runs a whole
-generation in one call (``--backend ray`` of ``servostack sweep`` distributes grids).
+trial's ``--metric``; a point that stopped on a fault is a failed trial.  This local backend is
+deterministic for a seed.  ``--backend ray`` runs the same search on Ray Tune instead
+(``stack.tune_ray``: one Ray Tune trial per point, ``--workers`` at once, on a local instance or the
+cluster at ``--address``); it spreads over a cluster where the local one batches on one machine.
 
 Written to ``--out`` (default ``results/tune_<name>``) as one results set: ``best.yaml`` - a config
 fragment that ``extends:`` CONFIG with the ``--set`` overrides and the best point's values
@@ -29,7 +31,6 @@ import argparse
 import json
 import math
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -103,6 +104,23 @@ def _nested(sets: dict[str, Any]) -> dict:
     return out
 
 
+def point_sets(chosen: dict[str, Any]) -> list[str]:
+    """A point's values as the ``--set`` overrides that load it."""
+    return [f"{key}={json.dumps(v)}" for key, v in chosen.items()]
+
+
+def record(r: dict, sets: list[str], metric: str) -> dict:
+    """One point's record in ``summary.json`` (either backend): its number, values (as the ``--set``
+    path read them), score (the mean over joints of the last trial's metric; None for a point that
+    stopped on a fault), the metric per joint and how it ended."""
+    from stack.config import parse_override
+
+    ok = r["completed"] and r[metric] is not None
+    return {"trial": r["point"], "values": {".".join(parse_override(s)[0]): parse_override(s)[1] for s in sets},
+            "score": float(np.mean(r[metric])) if ok else None, metric: r[metric],
+            "completed": r["completed"], "fault": r["fault"]}
+
+
 def tune(config: str, base: list[str], space: dict[str, dict], *, metric: str, trials: int,
          learning_trials: int | None, batch: int, seed: int,
          progress: Callable[[int, int, float], None] | None = None) -> tuple[dict | None, list[dict]]:
@@ -110,7 +128,7 @@ def tune(config: str, base: list[str], space: dict[str, dict], *, metric: str, t
     import optuna
 
     from drivers.registry import looked_up_once
-    from stack.config import load_config, load_raw, parse_override
+    from stack.config import load_config, load_raw
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
@@ -119,34 +137,35 @@ def tune(config: str, base: list[str], space: dict[str, dict], *, metric: str, t
     with looked_up_once():
         while len(records) < trials:
             asked = [study.ask() for _ in range(min(batch, trials - len(records)))]
-            points, cfgs, values = [], [], []
+            points, cfgs = [], []
             for t in asked:
-                chosen = {key: _suggest(t, key, spec) for key, spec in space.items()}
-                sets = [f"{key}={json.dumps(v)}" for key, v in chosen.items()]
+                sets = point_sets({key: _suggest(t, key, spec) for key, spec in space.items()})
                 points.append(sets)
                 cfgs.append(load_config(config, base + sets, raw=raw))
-                values.append({".".join(parse_override(s)[0]): parse_override(s)[1] for s in sets})
             rows = run_sweep(points, cfgs, learning_trials, batch=batch, jobs=os.cpu_count() or 1,
                              numbers=list(range(len(records), len(records) + len(asked))))
-            for t, r, chosen in zip(asked, rows, values):
-                ok = r["completed"] and r[metric] is not None
-                score = float(np.mean(r[metric])) if ok else None
-                if ok:
-                    study.tell(t, score)
+            for t, r, sets in zip(asked, rows, points):
+                rec = record(r, sets, metric)
+                if rec["score"] is not None:
+                    study.tell(t, rec["score"])
                 else:
                     study.tell(t, state=optuna.trial.TrialState.FAIL)
-                records.append({"trial": r["point"], "values": chosen, "score": score, metric: r[metric],
-                                "completed": r["completed"], "fault": r["fault"]})
+                records.append(rec)
             if progress:
                 best = min((x["score"] for x in records if x["score"] is not None), default=float("nan"))
                 progress(len(records), trials, best)
+    return best_record(records), records
+
+
+def best_record(records: list[dict]) -> dict | None:
+    """The record of the lowest score (the first such trial on a tie); None if every point faulted."""
     done = [x for x in records if x["score"] is not None]
-    return (min(done, key=lambda x: (x["score"], x["trial"])) if done else None), records
+    return min(done, key=lambda x: (x["score"], x["trial"])) if done else None
 
 
 def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     """Add ``tune`` to the command line's subparsers; returns its handler."""
-    tp = sub.add_parser("tune", help="search a space of --set values for the best metric (Optuna, batched)")
+    tp = sub.add_parser("tune", help="search a space of --set values for the best metric (Optuna batched, or Ray Tune)")
     tp.add_argument("config")
     tp.add_argument("--space", required=True, metavar="SPACE.yaml", help="keys -> {low, high[, log, int]} or {choices}")
     tp.add_argument("--metric", default="rms_position_error_deg", choices=METRICS)
@@ -154,6 +173,11 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     tp.add_argument("--learning-trials", type=int, help="learning trials per point (default trials.count)")
     tp.add_argument("--batch", type=int, default=32, help="points proposed and run together (default 32)")
     tp.add_argument("--seed", type=int, default=0)
+    tp.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: Optuna, batched on this machine; ray: Ray Tune (servostack[ray]), docs/scale.md")
+    tp.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="Ray Tune: trials at once (default: this machine's cores)")
+    tp.add_argument("--address", help="Ray Tune: the address of a running cluster (default: a local one)")
     tp.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
     tp.add_argument("--out", help="results directory (default results/tune_<config name>)")
     tp.add_argument("--quiet", action="store_true")
@@ -161,42 +185,44 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from stack import limits
-    from stack.config import load_config
-    from stack.outdir import ResultsDir, validate_out
-    from stack.progress import _fmt_s
-    from stack.schema import TRIALS
+    from stack.outdir import ResultsDir
+    from stack.sweep import progress_line, study_setup
     from stack.yamlload import dump_yaml
 
-    limits.check_path(args.config, "config")
-    base_cfg = load_config(args.config, list(args.set))
-    if args.learning_trials is not None:
-        TRIALS.fields["count"].validate(args.learning_trials, "--learning-trials", {})
-    for name, value in (("--trials", args.trials), ("--batch", args.batch)):
-        if not 1 <= value <= 100_000:
-            raise ConfigError(f"expected 1..100000, got {value}", name)
-    try:
-        import optuna  # noqa: F401
-    except ImportError:
-        raise ConfigError("Optuna is not installed (pip install 'servostack[tune]')", "tune") from None
+    _base_cfg, out = study_setup(args, args.learning_trials, "--learning-trials", "tune",
+                                 (("--trials", args.trials, 1, 100_000), ("--batch", args.batch, 1, 100_000),
+                                  ("--workers", args.workers, 1, 100_000)))
+    if args.backend == "ray":
+        from stack.sweep_ray import import_ray
+        import_ray("ray.tune")
+    else:
+        if args.address is not None:
+            raise ConfigError("only with --backend ray", "--address")
+        try:
+            import optuna  # noqa: F401
+        except ImportError:
+            raise ConfigError("Optuna is not installed (pip install 'servostack[tune]')", "tune") from None
     space = load_space(args.space, args.config, list(args.set))
-    out = validate_out(limits.check_path(args.out, "--out"), "--out") if args.out else \
-        validate_out(Path("results") / f"tune_{base_cfg['name']}", "name")
     t0 = time.perf_counter()
 
     def show(done: int, total: int, best: float) -> None:
-        elapsed = time.perf_counter() - t0
-        eta = "" if done >= total else f", ETA {_fmt_s(elapsed / done * (total - done))}"
-        print(f"[{done}/{total}] points, best {args.metric} {best:.4f}, {_fmt_s(elapsed)}{eta}",
-              file=sys.stderr, flush=True)
+        progress_line(t0, done, total, f"points, best {args.metric} {best:.4f}")
 
-    best, records = tune(args.config, list(args.set), space, metric=args.metric, trials=args.trials,
-                         learning_trials=args.learning_trials, batch=args.batch, seed=args.seed,
-                         progress=None if args.quiet else show)
+    if args.backend == "ray":
+        from stack.tune_ray import tune_ray
+        records = tune_ray(args.config, list(args.set), space, metric=args.metric, trials=args.trials,
+                           learning_trials=args.learning_trials, seed=args.seed, workers=args.workers,
+                           address=args.address, progress=None if args.quiet else show)
+        best = best_record(records)
+    else:
+        best, records = tune(args.config, list(args.set), space, metric=args.metric, trials=args.trials,
+                             learning_trials=args.learning_trials, batch=args.batch, seed=args.seed,
+                             progress=None if args.quiet else show)
     wall = time.perf_counter() - t0
     source = Path(args.config)
     extends = str(source.resolve()) if source.exists() else args.config
-    doc = {"kind": "servostack-tune", "config": args.config, "overrides": list(args.set), "space": space,
+    doc = {"kind": "servostack-tune", "config": args.config, "backend": args.backend,
+           "overrides": list(args.set), "space": space,
            "metric": args.metric, "seed": args.seed, "trials": len(records), "wall_s": wall,
            "best": best, "records": records}
     writer = ResultsDir(out)
