@@ -18,6 +18,7 @@ from drivers.comedi import lib as comedi
 from drivers.comedi.convert import ChannelTable
 from drivers.comedi.lib import ComediError, Comedilib
 from drivers.comedi.source import EncoderSource
+from drivers.comedi.subdevice import check_channels, resolve_subdevice
 from stack.errors import DriveError
 from stack.servoio import Fault, FaultCode, Feedback
 
@@ -52,26 +53,14 @@ class CounterSource(EncoderSource):
     def _resolve(self, lib: Comedilib, handle: int) -> list[int]:
         out: list[int] = []
         start = 0
-        n_sub = lib.n_subdevices(handle)
-        for joint, wanted in enumerate(self.options["subdevices"]):
-            key = f"driver.options.encoder.subdevices[{joint}]"
-            if wanted is None:
-                found = lib.find_subdevice_by_type(handle, comedi.SUBD_COUNTER, start)
-                if found is None:
-                    raise DriveError(f"{self.path}: no counter subdevice for joint {joint + 1} "
-                                     f"({len(out)} found; {key}); is this a card with quadrature counters? "
-                                     "(a test rig without counters: encoder: {source: loopback_fixture})")
-                wanted, start = found, found + 1
-            elif wanted >= n_sub:
-                raise DriveError(f"{self.path}: no subdevice {wanted} (the device has {n_sub}; {key})")
-            kind = lib.subdevice_type(handle, wanted)
-            if kind != comedi.SUBD_COUNTER:
-                raise DriveError(f"{self.path}: subdevice {wanted} is {comedi.SUBDEVICE_TYPES.get(kind, kind)}, "
-                                 f"not a counter ({key})")
-            channels = lib.n_channels(handle, wanted)
-            if self.channel >= channels:
-                raise DriveError(f"{self.path}: counter subdevice {wanted} has {channels} channels, no channel "
-                                 f"{self.channel} (driver.options.encoder.channel)")
+        for joint, given in enumerate(self.options["subdevices"]):
+            wanted = resolve_subdevice(
+                lib, handle, self.path, given, comedi.SUBD_COUNTER, f"driver.options.encoder.subdevices[{joint}]",
+                f"no counter subdevice for joint {joint + 1} ({len(out)} found); is this a card with quadrature "
+                "counters? (a test rig without counters: encoder: {source: loopback_fixture})", start)
+            if given is None:
+                start = wanted + 1
+            check_channels(lib, handle, self.path, wanted, [self.channel], "counter", "driver.options.encoder.channel")
             maxdata = lib.maxdata(handle, wanted, self.channel)
             bits = maxdata.bit_length()
             if maxdata != (1 << bits) - 1 or bits != self.counter_bits:

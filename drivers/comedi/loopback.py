@@ -21,6 +21,7 @@ from drivers.comedi import lib as comedi
 from drivers.comedi.convert import ChannelTable
 from drivers.comedi.lib import ComediError, Comedilib
 from drivers.comedi.source import EncoderSource
+from drivers.comedi.subdevice import check_channels, resolve_subdevice
 from drivers.sim.plant import SimPlant
 from stack.errors import ConfigError, DriveError
 from stack.servoio import Fault, FaultCode, Feedback
@@ -57,26 +58,14 @@ class LoopbackFixture(EncoderSource):
 
     def open(self, lib: Comedilib, handle: int, ao: ChannelTable) -> None:
         self._lib, self._handle, self._ao = lib, handle, ao
-        key = "driver.options.encoder.ai_subdevice"
-        subdevice = self.options["ai_subdevice"]
-        if subdevice is None:
-            subdevice = lib.find_subdevice_by_type(handle, comedi.SUBD_AI, 0)
-            if subdevice is None:
-                raise DriveError(f"{self.path}: no analog-input subdevice to read the outputs back ({key})")
-        elif subdevice >= lib.n_subdevices(handle):
-            raise DriveError(f"{self.path}: no subdevice {subdevice} (the device has "
-                             f"{lib.n_subdevices(handle)}; {key})")
-        kind = lib.subdevice_type(handle, subdevice)
-        if kind != comedi.SUBD_AI:
-            raise DriveError(f"{self.path}: subdevice {subdevice} is {comedi.SUBDEVICE_TYPES.get(kind, kind)}, "
-                             f"not analog input ({key})")
-        n_chan = lib.n_channels(handle, subdevice)
+        subdevice = resolve_subdevice(lib, handle, self.path, self.options["ai_subdevice"], comedi.SUBD_AI,
+                                      "driver.options.encoder.ai_subdevice",
+                                      "no analog-input subdevice to read the outputs back")
+        check_channels(lib, handle, self.path, subdevice, self.channels, "analog-input",
+                       "driver.options.encoder.ai_channels[{}]")
         rng_index = self.options["ai_range"]
         ranges, maxdata = [], []
         for joint, channel in enumerate(self.channels):
-            if channel >= n_chan:
-                raise DriveError(f"{self.path}: analog-input subdevice {subdevice} has {n_chan} channels, "
-                                 f"no channel {channel} (driver.options.encoder.ai_channels[{joint}])")
             if rng_index >= lib.n_ranges(handle, subdevice, channel):
                 raise DriveError(f"{self.path}: analog-input channel {channel} has no range {rng_index} "
                                  "(driver.options.encoder.ai_range)")

@@ -25,6 +25,7 @@ from drivers.comedi.counter import CounterSource
 from drivers.comedi.lib import ComediError, Comedilib
 from drivers.comedi.loopback import LoopbackFixture
 from drivers.comedi.source import EncoderSource
+from drivers.comedi.subdevice import check_channels, resolve_subdevice
 from stack.errors import DriveError
 from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
 
@@ -88,25 +89,11 @@ class ComediServoIO(ServoIO):
             raise
 
     def _find_ao(self, lib: Comedilib, handle: int) -> int:
-        key = "driver.options.ao.subdevice"
-        subdevice = self.options["ao"]["subdevice"]
-        n_sub = lib.n_subdevices(handle)
-        if subdevice is None:
-            subdevice = lib.find_subdevice_by_type(handle, comedi.SUBD_AO, 0)
-            if subdevice is None:
-                raise DriveError(f"{self.path} ({lib.board(handle)}) has no analog-output subdevice ({key})")
-        elif subdevice >= n_sub:
-            raise DriveError(f"{self.path} ({lib.board(handle)}) has no subdevice {subdevice} "
-                             f"(it has {n_sub}; {key})")
-        kind = lib.subdevice_type(handle, subdevice)
-        if kind != comedi.SUBD_AO:
-            raise DriveError(f"{self.path}: subdevice {subdevice} is {comedi.SUBDEVICE_TYPES.get(kind, kind)}, "
-                             f"not analog output ({key})")
-        n_chan = lib.n_channels(handle, subdevice)
-        for joint, channel in enumerate(self.channels):
-            if channel >= n_chan:
-                raise DriveError(f"{self.path}: analog-output subdevice {subdevice} has {n_chan} channels, "
-                                 f"no channel {channel} (driver.options.ao.channels[{joint}])")
+        where = f"{self.path} ({lib.board(handle)})"
+        subdevice = resolve_subdevice(lib, handle, where, self.options["ao"]["subdevice"], comedi.SUBD_AO,
+                                      "driver.options.ao.subdevice", "no analog-output subdevice")
+        check_channels(lib, handle, self.path, subdevice, self.channels, "analog-output",
+                       "driver.options.ao.channels[{}]")
         return subdevice
 
     def _check_ranges(self, lib: Comedilib, handle: int) -> ChannelTable:
