@@ -325,6 +325,36 @@ def _hinge_fit(u: np.ndarray, s: np.ndarray, a: np.ndarray, right_max: float,
     return best[1], best[2]
 
 
+def _refuse_gravity(robot: dict) -> None:
+    """Refuse a gravity-loaded arm (exit 2): the experiments assume joints that rest at 0 V.
+
+    Under gravity the held voltage of a joint passes through the very dead band being identified,
+    so the band cannot be told from the load, and a joint drifting under its own weight looks like
+    a motor wired backwards.  The robot model's g(q)/(K r) is evaluated at the zero pose and with
+    each joint at ±45°; any joint needing more than 1 mV there is refused."""
+    from stack.robot import robot_model_from_config
+
+    model = robot_model_from_config(robot)
+    n = model.joints
+    k = model.actuators.joint_torque_per_volt
+    poses = [np.zeros(n)]
+    for j in range(n):
+        for angle in (-45.0, 45.0):
+            q = np.zeros(n)
+            q[j] = math.radians(angle)
+            poses.append(q)
+    for q in poses:
+        volts = model.gravity(q) / k
+        j = int(np.argmax(np.abs(volts)))
+        if abs(volts[j]) > 1e-3:
+            pose = ", ".join(f"{math.degrees(a):g}" for a in q)
+            raise ConfigError(
+                f"joint {j + 1} carries {volts[j]:+.2f} V of gravity at ({pose})°: identify needs joints "
+                "that rest at 0 V (a horizontal arm such as the AdeptOne XL); on a gravity-loaded arm the "
+                "held voltage passes through the dead band being identified. Not supported yet: identify "
+                "on the bench with the link unloaded, or write controller.deadzone by hand", "robot.model")
+
+
 def _check_args(cfg: dict, io: ServoIO, positions_deg: list, repeats: int, ramp: float) -> None:
     if io.spec.joints != cfg["robot"]["joints"]:
         raise ConfigError(f"the driver has {io.spec.joints} joints, the config {cfg['robot']['joints']}",
@@ -333,6 +363,7 @@ def _check_args(cfg: dict, io: ServoIO, positions_deg: list, repeats: int, ramp:
         raise ConfigError(f"expected a positive ramp rate, got {ramp}", "--ramp")
     if repeats < 1:
         raise ConfigError(f"expected at least 1 repeat, got {repeats}", "--repeats")
+    _refuse_gravity(cfg["robot"])
     limits = cfg["robot"]["kinematics"]["joint_limits_deg"]
     for p in positions_deg:
         for j, (lo, hi) in enumerate(limits):

@@ -53,3 +53,17 @@ def test_more_joints_than_the_bus_carries_is_a_config_error() -> None:
     with pytest.raises(ConfigError, match=r"^driver.options.bitrate: 6 joints every 1 ms need 1\d\d % .*at most 4 joints fit"):
         require_capacity(cyclic_load(6, 0.001, 1_000_000))
     require_capacity(cyclic_load(6, 0.002, 1_000_000))
+
+
+def test_check_refuses_what_run_refuses_six_joints_over_can(tmp_path, capsys) -> None:
+    """The capacity check is part of the CAN driver's option validation, so ``servostack check``
+    says what ``run`` says (it used to call the PUMA 560 over CAN "valid")."""
+    from stack.cli import main
+
+    assert main(["check", "configs/puma560.yaml", "--driver", "can"]) == 2
+    checked = capsys.readouterr().err
+    assert main(["run", "configs/puma560.yaml", "--driver", "can", "--out", str(tmp_path / "r")]) == 2
+    ran = capsys.readouterr().err
+    assert "driver.options.bitrate: 6 joints every 1 ms need" in checked and checked == ran
+    assert not (tmp_path / "r").exists()
+    assert main(["check", "configs/puma560.yaml", "--driver", "can", "--set", "robot.period_s=0.002"]) == 0

@@ -146,3 +146,17 @@ def test_identify_stops_on_a_following_error(cfg: dict) -> None:
         identify_friction(tight, io, speeds_rad_s=[0.3])
     assert info.value.fault.code == FaultCode.FOLLOWING_ERROR and "identify" in info.value.fault.detail
     assert not io.enabled and np.all(io.applied_volts == 0.0)
+
+
+@pytest.mark.parametrize("config, joint", [("configs/three_link.yaml", 1), ("configs/puma560.yaml", 2)])
+@pytest.mark.parametrize("what", ["deadzone", "friction"])
+def test_a_gravity_loaded_arm_is_refused_before_anything_moves(config, joint, what, capsys) -> None:
+    """Under gravity a held joint's voltage passes through the band being identified and a joint
+    sagging under its own weight looked like a motor wired backwards (exit 1, "the sign looks wrong"):
+    identify now refuses such an arm before its first command, exit 2 naming robot.model."""
+    from stack import cli
+
+    status = cli.main(["identify", what, config])
+    err = capsys.readouterr().err
+    assert status == 2 and f"robot.model: joint {joint} carries" in err and "V of gravity" in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err

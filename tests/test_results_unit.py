@@ -164,3 +164,23 @@ def test_weights_from_the_same_robot_and_controller_load(tmp_path, capsys):
     doc = json.loads((tmp_path / "second" / "weights.json").read_text())
     assert doc["trials_learned"] == 2 and doc["robot"]["name"] == "adeptone_xl" and "pid" in doc["controller"]
     capsys.readouterr()
+
+
+def test_only_the_figures_trials_keep_their_records_in_memory():
+    """Memory stays flat with the number of trials: after a run only trials 0, 1 and the last hold
+    their recorded time series (the figures' trials); the others went to the CSV sink and were
+    dropped (tools/bench_memory.py measures the RSS; this is the cheap check of the same rule)."""
+    from stack.runner import build_runner
+
+    cfg = load_config(PAPER, [s for s in SHORT if s != "--set"])
+    runner = build_runner(cfg)
+    written = []
+    runner.sink = lambda rec: written.append(rec.summary["trial"])
+    try:
+        runner.run(8)
+    finally:
+        runner.io.close()
+    assert written == list(range(9))
+    assert [t.summary["trial"] for t in runner.figure_trials()] == [0, 1, 8]
+    assert all(t.record is None for t in runner.trials[2:8])
+    assert runner.trials[8].record.shape[0] == runner.trials[8].summary["ticks"]

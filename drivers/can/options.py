@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from drivers.can.busload import cyclic_load, require_capacity
 from drivers.can.protocol import MAX_NODE, MIN_NODE, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS
 from drivers.sim.servo import OPTIONS as SIM_OPTIONS, check_plant
 from stack.config import validate_options
@@ -107,6 +108,7 @@ def validate(options: dict, robot: dict) -> dict:
     if opts["simulated_drive"] is None:
         opts["simulated_drive"] = opts["interface"] == "virtual"
     check_robot(robot)
+    require_capacity(cyclic_load(robot["joints"], robot["period_s"], opts["bitrate"]))   # check == run
     if opts["simulated_drive"]:
         check_plant(robot, opts, options)
     return opts

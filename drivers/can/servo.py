@@ -40,7 +40,7 @@ import numpy as np
 
 from drivers.can import codec
 from drivers.can.bus import Frame, open_bus
-from drivers.can.busload import cyclic_load, require_capacity
+from drivers.can.busload import cyclic_load
 from drivers.can.log import CanLog
 from drivers.can.protocol import (DLC, STATUS_FAULT, STATUS_LIMITED, STATUS_REFUSED, STATUS_STATE_MASK,
                                   SYNC_ID, TICK_MODULUS, Cause, Command, DriveState, WatchdogResult,
@@ -75,8 +75,7 @@ class CanServoIO(ServoIO):
         n = self.spec.joints
         self.node_ids: list[int] = list(options["node_ids"])
         self.dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
-        self.load = cyclic_load(n, self.spec.period_s, options["bitrate"])
-        require_capacity(self.load)
+        self.load = cyclic_load(n, self.spec.period_s, options["bitrate"])   # capacity: options.validate
         self.owner = options["owner_token"] or (int.from_bytes(os.urandom(1), "little") % 255) + 1
         self._seq = int.from_bytes(os.urandom(1), "little")
         self.bus: can.BusABC | None = None
