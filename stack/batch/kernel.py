@@ -14,19 +14,15 @@ axis = robot), in parallel over robots (``prange``: numba's threads, ``numba.set
 A robot that faults stops at that tick (``status``: ticks done, fault number, joint); the others
 go on.  The fused single-robot tick calls ``robot_segment`` itself (``stack.batch.engine``).
 
-The compiled code is cached on disk (``stack.jit``); since numba's cache sees changes of this file
-only, it is flushed at import when a file of a kernel it calls has changed (``_flush_when_callees_change``).
+The compiled code is cached on disk in a folder keyed on all of servostack's sources (``stack.jit``),
+so a change in any kernel it calls compiles it afresh.
 
 Fault numbers: 1-4 are ``stack.safety.check_state``'s, 5 is a learned state that is no longer
 finite (``stack.safety.project_weights``), 6 a non-finite command at the ServoIO's write.
 """
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import sys
-from pathlib import Path
 
 import numba
 import numpy as np
@@ -185,61 +181,3 @@ def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, 
                       acc[r], b[r], gamma[r], lam[r], g[r], dv[r], norm_max[r], C[r], c_rate[r],
                       limits[r], where[r], budget[r], volt_limit[r], dz_on[r], dz[r], dz_delta[r],
                       u_sum[r], u[r], rec[r], sums[r], status[r])
-
-
-def _callee_files() -> list[str]:
-    """The source files of every compiled function the kernels call, directly or not (the closure
-    over the compiled functions each module's globals name)."""
-    seen: set[str] = set()
-    todo = [robot_segment]
-    files: set[str] = set()
-    while todo:
-        fn = todo.pop()
-        py = getattr(fn, "py_func", fn)
-        module = sys.modules.get(getattr(py, "__module__", ""))
-        path = getattr(module, "__file__", None)
-        if path is None or py.__qualname__ + path in seen:
-            continue
-        seen.add(py.__qualname__ + path)
-        files.add(path)
-        for name in py.__code__.co_names:
-            obj = getattr(module, name, None)
-            if hasattr(obj, "py_func"):
-                todo.append(obj)
-    return sorted(files)
-
-
-def _flush_when_callees_change() -> None:
-    """numba keys a function's on-disk cache on its own file only: a change in a function it calls
-    from another module would go unseen and the old code would run (numba issue #1833).  The
-    kernels call a dozen modules' kernels, so their cache is flushed whenever any of those files'
-    contents change (a hash kept beside the cache)."""
-    digest = hashlib.sha256()
-    for path in _callee_files():
-        try:
-            digest.update(Path(path).read_bytes())
-        except OSError:
-            return
-    stamp = digest.hexdigest()
-    for fn in (robot_segment, run_batch):
-        cache = getattr(fn, "_cache", None)
-        folder = getattr(cache, "_cache_path", None)
-        if folder is None or not hasattr(cache, "flush"):
-            continue                            # SERVOSTACK_NO_JIT: plain Python, nothing cached
-        mark = Path(folder) / f"{fn.__name__}.callees"
-        try:
-            if mark.read_text() == stamp:
-                continue
-        except OSError:
-            pass
-        try:
-            cache.flush()
-            Path(folder).mkdir(parents=True, exist_ok=True)
-            tmp = mark.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(stamp)
-            os.replace(tmp, mark)
-        except OSError:                         # a read-only install: numba recompiles in memory
-            pass
-
-
-_flush_when_callees_change()
