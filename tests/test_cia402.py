@@ -222,6 +222,15 @@ def _faulted_run(tmp_path: Path, **options: object) -> tuple[int, dict]:
     return status, json.loads((out / "summary.json").read_text())
 
 
+def _within_a_tick_of_the_trip(summary: dict, axis: object) -> None:
+    """The controller stopped at most one tick after the drive tripped (its EMCY and statusword
+    answer the next SYNC): the trip's drive time in ticks against the faulted trial's ticks."""
+    assert axis.tripped_at_s is not None
+    trip_tick = round(axis.tripped_at_s / summary["resolved_config"]["robot"]["period_s"])
+    ticks = summary["trials"][0]["ticks"]
+    assert trip_tick <= ticks <= trip_tick + 1, (trip_tick, ticks)
+
+
 def _torque_free(drive: object) -> None:
     """After the safe stop every axis is in FAULT, QUICK STOP ACTIVE or SWITCH ON DISABLED, with no
     torque demanded; those that were enabled got a quick stop first."""
@@ -271,6 +280,7 @@ def test_following_error_trips_in_the_drive(tmp_path: Path, captured: list) -> N
     drive = captured[0]
     axis = drive.axes[fault["joint"] - 1]
     assert axis.state is ob.State.FAULT and axis.error_code == ob.EMCY_FOLLOWING_ERROR
+    _within_a_tick_of_the_trip(summary, axis)
     _torque_free(drive)
 
 
@@ -280,6 +290,7 @@ def test_position_limit_trips_in_the_drive(tmp_path: Path, captured: list) -> No
     assert status == 1
     [fault] = summary["faults"]
     assert fault["code"] == "position_limit" and "EMCY 0x8612" in fault["detail"], fault
+    _within_a_tick_of_the_trip(summary, captured[0].axes[fault["joint"] - 1])
     _torque_free(captured[0])
 
 

@@ -113,6 +113,7 @@ class Axis:
         self.velocity = 0
         self.following_s = 0.0
         self.quick_stops = 0
+        self.tripped_at_s: float | None = None      # the drive's time of its latest trip (tests, stats)
         self.master_heartbeat_at: float | None = None
         self.master_lost = False
         self.rpdos: list[PdoLayout] = []
@@ -292,6 +293,7 @@ class Axis:
             return
         self.state = S.FAULT
         self.error_code = code
+        self.tripped_at_s = self.drive.now()
         self.node.emcy.send(code, register)
 
     def fault_reset(self) -> None:
