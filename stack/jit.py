@@ -48,9 +48,9 @@ def cache_dir(env: dict[str, str] | None = None) -> Path:
 
 
 def _prune(folder: Path) -> None:
-    """Keep the ``KEEP_CACHES`` most recently used sibling caches of ``folder`` (ours included)."""
-    if folder.parent.name != "numba":
-        return                                  # under a user's NUMBA_CACHE_DIR: theirs to manage
+    """Keep the ``KEEP_CACHES`` most recently used caches beside ``folder`` (ours included).  Only
+    for our own folder under ``~/.cache/servostack/numba``: never under a user's ``NUMBA_CACHE_DIR``,
+    whose other contents are theirs."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         os.utime(folder)
@@ -71,7 +71,8 @@ else:
     import numba
 
     _folder = str(cache_dir())
-    _prune(Path(_folder))
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        _prune(Path(_folder))
 
     def _compiled(fn: Callable, args: tuple, kwargs: dict) -> Callable:
         """numba's dispatcher for ``fn``; its cache locator is chosen here, at decoration, so

@@ -73,6 +73,17 @@ def test_the_cache_folder_follows_the_sources_and_numba_cache_dir(tmp_path):
     assert jit.cache_dir({"NUMBA_CACHE_DIR": str(tmp_path / "n")}) == tmp_path / "n" / f"servostack-{jit.source_hash()}"
 
 
+def test_a_users_numba_cache_dir_is_never_pruned(tmp_path):
+    """Under NUMBA_CACHE_DIR (even one named "numba") servostack only adds its folder."""
+    users = tmp_path / "numba"
+    for k in range(5):
+        (users / f"theirs{k}").mkdir(parents=True)
+    env = {k: v for k, v in os.environ.items() if k != "SERVOSTACK_NO_JIT"}
+    env["NUMBA_CACHE_DIR"] = str(users)
+    subprocess.run([sys.executable, "-c", "import stack.jit"], env=env, check=True, timeout=120)
+    assert {f"theirs{k}" for k in range(5)} <= {p.name for p in users.iterdir()}
+
+
 def test_old_caches_are_pruned_to_the_most_recent(tmp_path):
     base = tmp_path / "servostack" / "numba"
     for k in range(5):
