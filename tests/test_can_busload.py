@@ -58,6 +58,7 @@ def test_more_joints_than_the_bus_carries_is_a_config_error() -> None:
 def test_check_refuses_what_run_refuses_six_joints_over_can(tmp_path, capsys) -> None:
     """The capacity check is part of the CAN driver's option validation, so ``servostack check``
     says what ``run`` says (it used to call the PUMA 560 over CAN "valid")."""
+    pytest.importorskip("pinocchio")                 # the PUMA 560 is a URDF robot (the urdf extra)
     from stack.cli import main
 
     assert main(["check", "configs/puma560.yaml", "--driver", "can"]) == 2

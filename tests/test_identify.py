@@ -154,6 +154,7 @@ def test_a_gravity_loaded_arm_is_refused_before_anything_moves(config, joint, wh
     """Under gravity a held joint's voltage passes through the band being identified and a joint
     sagging under its own weight looked like a motor wired backwards (exit 1, "the sign looks wrong"):
     identify now refuses such an arm before its first command, exit 2 naming robot.model."""
+    pytest.importorskip("pinocchio")                 # the URDF arms (the urdf extra)
     from stack import cli
 
     status = cli.main(["identify", what, config])
