@@ -67,3 +67,17 @@ def test_the_rate_schedule_and_the_guards_factor(paper_cfg, tau) -> None:
         assert ctl.network.lam == pytest.approx(lam0 * want)
     ctl.scale_learning_rate(0.5)                          # the regression guard's factor multiplies in
     np.testing.assert_allclose(ctl.network.gamma, gamma0 * 0.5 * (1.0 / (1.0 + 4 / tau) if tau else 1.0))
+
+
+def test_a_non_finite_linear_path_stops_learning_on_any_robot_model(paper_cfg, monkeypatch) -> None:
+    """The linear path's step is one kernel for the closed form and for any RobotModel: on both a
+    C that is no longer finite makes ``adapt`` report it (the RobotModel path used to ignore C)."""
+    for closed in (True, False):
+        ctl = make_controller(paper_cfg(*LINEAR), 2, 0.001)
+        monkeypatch.setattr(ctl.model, "closed_form", closed)
+        pos = np.array([[0.5, -0.25], [-0.5, 0.25]])
+        ctl.plan(pos, 2 * pos, 4 * pos)
+        _tick(ctl, [0.5, 0.25, 1.0, 0.5], [2.0, 1.0])
+        ctl.e[:] = [0.0, 0.0, 0.01, -0.02]
+        ctl.C[0, 0] = np.inf
+        assert not ctl.adapt(0, np.array([0.5, 0.25]), np.array([1.0, 0.5]), 0.001), closed

@@ -69,6 +69,19 @@ def nn_command(mode: int, e: np.ndarray, qd: np.ndarray, ad: np.ndarray, theta: 
 
 
 @njit
+def linear_step(C: np.ndarray, c_rate: float, gamma: np.ndarray, g: np.ndarray, x: np.ndarray) -> bool:
+    """The linear path's gradient step ΔC_ik = c·γ_k g_k q_i (the output layer's gradient of eqs.
+    (15)-(16), in place, no allocation); False if an entry is not finite.  No rows: nothing."""
+    ok = True
+    for i in range(C.shape[0]):
+        for kk in range(C.shape[1]):
+            C[i, kk] += c_rate * gamma[kk] * g[kk] * x[i]
+            if not math.isfinite(C[i, kk]):
+                ok = False
+    return ok
+
+
+@njit
 def nn_adapt(kind: int, dt: float, window_s: float, theta: np.ndarray, model: np.ndarray,
              k: np.ndarray, coupled: bool, linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray,
              acc: np.ndarray, b: np.ndarray, e: np.ndarray, x: np.ndarray, f: np.ndarray,
@@ -79,12 +92,7 @@ def nn_adapt(kind: int, dt: float, window_s: float, theta: np.ndarray, model: np
     False if a weight is not finite."""
     update_b(kind, dt, window_s, theta, model, k, coupled, linv, ring, ring_state, acc, b)
     learn(e, b, x, f, W, V, gamma, lam, bipolar, g, dv)
-    ok = True
-    for i in range(C.shape[0]):
-        for kk in range(C.shape[1]):
-            C[i, kk] += c_rate * gamma[kk] * g[kk] * x[i]
-            if not math.isfinite(C[i, kk]):
-                ok = False
+    ok = linear_step(C, c_rate, gamma, g, x)
     return project_weights(W, V, norm_max) and ok
 
 
@@ -148,9 +156,8 @@ class NeuralNetworkController(Controller):
         s, m, net = self.sensitivity, self.model, self.network                 # eqs. (12)-(27)
         if not m.closed_form:       # any RobotModel: L̄⁻¹ through the model, then the same step
             net.learn(self.e, s.update(theta, dt))
-            if self.C.shape[0]:
-                self.C += self.c_rate * np.outer(net.x, net.gamma * net._g)
-            return project_weights(net.W, net.V, norm_max)
+            ok = linear_step(self.C, self.c_rate, net.gamma, net._g, net.x)
+            return project_weights(net.W, net.V, norm_max) and ok
         return nn_adapt(s.kind, dt, s.window_s, theta, m.params, m.k, m.coupled, m.out, s.ring,
                         s.ring_state, s.acc, s.b, self.e, net.x, net.f, net.W, net.V, net.gamma,
                         net.lam, net.bipolar, net._g, net._delta, norm_max, self.C, self.c_rate)
