@@ -116,7 +116,8 @@ def record(r: dict, sets: list[str], metric: str) -> dict:
     from stack.config import parse_override
 
     ok = r["completed"] and r[metric] is not None
-    return {"trial": r["point"], "values": {".".join(parse_override(s)[0]): parse_override(s)[1] for s in sets},
+    values = {".".join(parts): value for parts, value in map(parse_override, sets)}
+    return {"trial": r["point"], "values": values,
             "score": float(np.mean(r[metric])) if ok else None, metric: r[metric],
             "completed": r["completed"], "fault": r["fault"]}
 
