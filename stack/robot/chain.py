@@ -27,16 +27,19 @@ import numpy as np
 from stack.jit import njit
 
 
-@njit
-def _joint_transform(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: bool, q: float,
-                     E: np.ndarray, r: np.ndarray) -> None:
-    """E (3 × 3: parent → joint coordinates) and r (joint origin in parent coordinates) of one joint."""
-    ax, ay, az = axis[0], axis[1], axis[2]
-    if prismatic:
+@njit(inline="always")
+def _joint_transform(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray, i: int,
+                     q: float, E: np.ndarray, r: np.ndarray) -> None:
+    """E[i] (3 × 3: parent → joint coordinates) and r[i] (joint origin in parent coordinates) of joint i.
+
+    The helpers of this module take whole arrays and row indices, never row views: a view passed
+    between compiled functions costs a reference count each way, which was most of their time."""
+    ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+    if prismatic[i]:
         for a in range(3):
-            r[a] = pos[a] + q * (rot[a, 0] * ax + rot[a, 1] * ay + rot[a, 2] * az)
+            r[i, a] = pos[i, a] + q * (rot[i, a, 0] * ax + rot[i, a, 1] * ay + rot[i, a, 2] * az)
             for b in range(3):
-                E[b, a] = rot[a, b]
+                E[i, b, a] = rot[i, a, b]
         return
     # Rodrigues: Rj = I + s [a]x + (1 − c) [a]x²; R = rot · Rj; E = Rᵀ
     s, c = math.sin(q), math.cos(q)
@@ -45,46 +48,59 @@ def _joint_transform(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismat
     r10, r11, r12 = t * ay * ax + s * az, c + t * ay * ay, t * ay * az - s * ax
     r20, r21, r22 = t * az * ax - s * ay, t * az * ay + s * ax, c + t * az * az
     for a in range(3):
-        r[a] = pos[a]
-        p0, p1, p2 = rot[a, 0], rot[a, 1], rot[a, 2]
-        E[0, a] = p0 * r00 + p1 * r10 + p2 * r20
-        E[1, a] = p0 * r01 + p1 * r11 + p2 * r21
-        E[2, a] = p0 * r02 + p1 * r12 + p2 * r22
+        r[i, a] = pos[i, a]
+        p0, p1, p2 = rot[i, a, 0], rot[i, a, 1], rot[i, a, 2]
+        E[i, 0, a] = p0 * r00 + p1 * r10 + p2 * r20
+        E[i, 1, a] = p0 * r01 + p1 * r11 + p2 * r21
+        E[i, 2, a] = p0 * r02 + p1 * r12 + p2 * r22
 
 
-@njit
-def _motion_transform(E: np.ndarray, r: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
-    """out = X m for X = [E 0; −E r× E]: ω' = E ω, v' = E (v − r × ω)."""
-    w0, w1, w2 = m[0], m[1], m[2]
-    u0 = m[3] - (r[1] * w2 - r[2] * w1)
-    u1 = m[4] - (r[2] * w0 - r[0] * w2)
-    u2 = m[5] - (r[0] * w1 - r[1] * w0)
+@njit(inline="always")
+def _motion_transform(E: np.ndarray, r: np.ndarray, i: int, m: np.ndarray, out: np.ndarray) -> None:
+    """out[i] = X_i m[i − 1] for X = [E 0; −E r× E]: ω' = E ω, v' = E (v − r × ω)."""
+    w0, w1, w2 = m[i - 1, 0], m[i - 1, 1], m[i - 1, 2]
+    u0 = m[i - 1, 3] - (r[i, 1] * w2 - r[i, 2] * w1)
+    u1 = m[i - 1, 4] - (r[i, 2] * w0 - r[i, 0] * w2)
+    u2 = m[i - 1, 5] - (r[i, 0] * w1 - r[i, 1] * w0)
     for a in range(3):
-        out[a] = E[a, 0] * w0 + E[a, 1] * w1 + E[a, 2] * w2
-        out[3 + a] = E[a, 0] * u0 + E[a, 1] * u1 + E[a, 2] * u2
+        out[i, a] = E[i, a, 0] * w0 + E[i, a, 1] * w1 + E[i, a, 2] * w2
+        out[i, 3 + a] = E[i, a, 0] * u0 + E[i, a, 1] * u1 + E[i, a, 2] * u2
 
 
-@njit
-def _force_transform_back(E: np.ndarray, r: np.ndarray, f: np.ndarray, out: np.ndarray) -> None:
-    """out += Xᵀ f: a force in joint coordinates to parent coordinates (n = Eᵀ n' + r × Eᵀ f')."""
-    f0 = E[0, 0] * f[3] + E[1, 0] * f[4] + E[2, 0] * f[5]
-    f1 = E[0, 1] * f[3] + E[1, 1] * f[4] + E[2, 1] * f[5]
-    f2 = E[0, 2] * f[3] + E[1, 2] * f[4] + E[2, 2] * f[5]
+@njit(inline="always")
+def _force_transform_back(E: np.ndarray, r: np.ndarray, i: int, f: np.ndarray, fi: int, out: np.ndarray,
+                          oi: int) -> None:
+    """out[oi] += X_iᵀ f[fi]: a force in joint i's coordinates to its parent's (n = Eᵀ n' + r × Eᵀ f')."""
+    f0 = E[i, 0, 0] * f[fi, 3] + E[i, 1, 0] * f[fi, 4] + E[i, 2, 0] * f[fi, 5]
+    f1 = E[i, 0, 1] * f[fi, 3] + E[i, 1, 1] * f[fi, 4] + E[i, 2, 1] * f[fi, 5]
+    f2 = E[i, 0, 2] * f[fi, 3] + E[i, 1, 2] * f[fi, 4] + E[i, 2, 2] * f[fi, 5]
     for a in range(3):
-        out[a] += E[0, a] * f[0] + E[1, a] * f[1] + E[2, a] * f[2]
-    out[3] += f0
-    out[4] += f1
-    out[5] += f2
-    out[0] += r[1] * f2 - r[2] * f1
-    out[1] += r[2] * f0 - r[0] * f2
-    out[2] += r[0] * f1 - r[1] * f0
+        out[oi, a] += E[i, 0, a] * f[fi, 0] + E[i, 1, a] * f[fi, 1] + E[i, 2, a] * f[fi, 2]
+    out[oi, 3] += f0
+    out[oi, 4] += f1
+    out[oi, 5] += f2
+    out[oi, 0] += r[i, 1] * f2 - r[i, 2] * f1
+    out[oi, 1] += r[i, 2] * f0 - r[i, 0] * f2
+    out[oi, 2] += r[i, 0] * f1 - r[i, 1] * f0
 
 
 @njit
 def _transforms(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarray,
                 q: np.ndarray, E: np.ndarray, r: np.ndarray) -> None:
     for i in range(q.shape[0]):
-        _joint_transform(rot[i], pos[i], axis[i], prismatic[i], q[i], E[i], r[i])
+        _joint_transform(rot, pos, axis, prismatic, i, q[i], E, r)
+
+
+@njit(inline="always")
+def _inertia_times(mass: np.ndarray, hvec: np.ndarray, ibar: np.ndarray, i: int, w0: float, w1: float,
+                   w2: float, l0: float, l1: float, l2: float) -> tuple:
+    """Body i's spatial inertia times [ω; v]: [Ī ω + h × v; m v − h × ω] (Featherstone eq. 2.63)."""
+    m = mass[i]
+    hx, hy, hz = hvec[i, 0], hvec[i, 1], hvec[i, 2]
+    n0 = ibar[i, 0, 0] * w0 + ibar[i, 0, 1] * w1 + ibar[i, 0, 2] * w2 + hy * l2 - hz * l1
+    n1 = ibar[i, 1, 0] * w0 + ibar[i, 1, 1] * w1 + ibar[i, 1, 2] * w2 + hz * l0 - hx * l2
+    n2 = ibar[i, 2, 0] * w0 + ibar[i, 2, 1] * w1 + ibar[i, 2, 2] * w2 + hx * l1 - hy * l0
+    return n0, n1, n2, m * l0 - (hy * w2 - hz * w1), m * l1 - (hz * w0 - hx * w2), m * l2 - (hx * w1 - hy * w0)
 
 
 @njit
@@ -104,59 +120,45 @@ def _rnea(axis: np.ndarray, prismatic: np.ndarray, mass: np.ndarray, hvec: np.nd
                 for k in range(3):
                     a[0, 3 + k] = -(E[0, k, 0] * gravity[0] + E[0, k, 1] * gravity[1] + E[0, k, 2] * gravity[2])
         else:
-            _motion_transform(E[i], r[i], v[i - 1], v[i])
-            _motion_transform(E[i], r[i], a[i - 1], a[i])
+            _motion_transform(E, r, i, v, v)
+            _motion_transform(E, r, i, a, a)
         w = qd[i]
         # a_i += S q̈ + v_i ×m (S q̇)   (v_i before adding S q̇: the term S q̇ ×m S q̇ vanishes)
         j0, j1, j2 = ax0 * w, ax1 * w, ax2 * w
-        vi = v[i]
-        ai = a[i]
         if o == 0:
-            ai[0] += vi[1] * j2 - vi[2] * j1
-            ai[1] += vi[2] * j0 - vi[0] * j2
-            ai[2] += vi[0] * j1 - vi[1] * j0
-            ai[3] += vi[4] * j2 - vi[5] * j1
-            ai[4] += vi[5] * j0 - vi[3] * j2
-            ai[5] += vi[3] * j1 - vi[4] * j0
+            a[i, 0] += v[i, 1] * j2 - v[i, 2] * j1
+            a[i, 1] += v[i, 2] * j0 - v[i, 0] * j2
+            a[i, 2] += v[i, 0] * j1 - v[i, 1] * j0
+            a[i, 3] += v[i, 4] * j2 - v[i, 5] * j1
+            a[i, 4] += v[i, 5] * j0 - v[i, 3] * j2
+            a[i, 5] += v[i, 3] * j1 - v[i, 4] * j0
         else:
-            ai[3] += vi[1] * j2 - vi[2] * j1
-            ai[4] += vi[2] * j0 - vi[0] * j2
-            ai[5] += vi[0] * j1 - vi[1] * j0
-        vi[o] += j0
-        vi[o + 1] += j1
-        vi[o + 2] += j2
-        ai[o] += ax0 * qdd[i]
-        ai[o + 1] += ax1 * qdd[i]
-        ai[o + 2] += ax2 * qdd[i]
-        # f_i = I a_i + v_i ×f (I v_i), with I [ω; v] = [Ī ω + h × v; m v − h × ω]
-        m = mass[i]
-        hx, hy, hz = hvec[i, 0], hvec[i, 1], hvec[i, 2]
-        Ib = ibar[i]
-        fi = f[i]
-        for src in range(2):
-            z = ai if src == 0 else vi
-            w0, w1, w2, l0, l1, l2 = z[0], z[1], z[2], z[3], z[4], z[5]
-            n0 = Ib[0, 0] * w0 + Ib[0, 1] * w1 + Ib[0, 2] * w2 + hy * l2 - hz * l1
-            n1 = Ib[1, 0] * w0 + Ib[1, 1] * w1 + Ib[1, 2] * w2 + hz * l0 - hx * l2
-            n2 = Ib[2, 0] * w0 + Ib[2, 1] * w1 + Ib[2, 2] * w2 + hx * l1 - hy * l0
-            g0 = m * l0 - (hy * w2 - hz * w1)
-            g1 = m * l1 - (hz * w0 - hx * w2)
-            g2 = m * l2 - (hx * w1 - hy * w0)
-            if src == 0:
-                fi[0], fi[1], fi[2], fi[3], fi[4], fi[5] = n0, n1, n2, g0, g1, g2
-            else:           # v ×f (n, g) = [ω × n + v × g; ω × g]
-                o0, o1, o2, v0, v1, v2 = vi[0], vi[1], vi[2], vi[3], vi[4], vi[5]
-                fi[0] += o1 * n2 - o2 * n1 + v1 * g2 - v2 * g1
-                fi[1] += o2 * n0 - o0 * n2 + v2 * g0 - v0 * g2
-                fi[2] += o0 * n1 - o1 * n0 + v0 * g1 - v1 * g0
-                fi[3] += o1 * g2 - o2 * g1
-                fi[4] += o2 * g0 - o0 * g2
-                fi[5] += o0 * g1 - o1 * g0
+            a[i, 3] += v[i, 1] * j2 - v[i, 2] * j1
+            a[i, 4] += v[i, 2] * j0 - v[i, 0] * j2
+            a[i, 5] += v[i, 0] * j1 - v[i, 1] * j0
+        v[i, o] += j0
+        v[i, o + 1] += j1
+        v[i, o + 2] += j2
+        a[i, o] += ax0 * qdd[i]
+        a[i, o + 1] += ax1 * qdd[i]
+        a[i, o + 2] += ax2 * qdd[i]
+        # f_i = I a_i + v_i ×f (I v_i)
+        f[i, 0], f[i, 1], f[i, 2], f[i, 3], f[i, 4], f[i, 5] = _inertia_times(
+            mass, hvec, ibar, i, a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5])
+        o0, o1, o2, v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2], v[i, 3], v[i, 4], v[i, 5]
+        n0, n1, n2, g0, g1, g2 = _inertia_times(mass, hvec, ibar, i, o0, o1, o2, v0, v1, v2)
+        # v ×f (n, g) = [ω × n + v × g; ω × g]
+        f[i, 0] += o1 * n2 - o2 * n1 + v1 * g2 - v2 * g1
+        f[i, 1] += o2 * n0 - o0 * n2 + v2 * g0 - v0 * g2
+        f[i, 2] += o0 * n1 - o1 * n0 + v0 * g1 - v1 * g0
+        f[i, 3] += o1 * g2 - o2 * g1
+        f[i, 4] += o2 * g0 - o0 * g2
+        f[i, 5] += o0 * g1 - o1 * g0
     for i in range(n - 1, -1, -1):
         o = 3 if prismatic[i] else 0
         out[i] = armature[i] * qdd[i] + axis[i, 0] * f[i, o] + axis[i, 1] * f[i, o + 1] + axis[i, 2] * f[i, o + 2]
         if i > 0:
-            _force_transform_back(E[i], r[i], f[i], f[i - 1])
+            _force_transform_back(E, r, i, f, i, f, i - 1)
 
 
 @njit
@@ -175,13 +177,12 @@ def _crba(axis: np.ndarray, prismatic: np.ndarray, mass: np.ndarray, hvec: np.nd
             for b in range(3):
                 cI[i, a, b] = ibar[i, a, b]
     for i in range(n - 1, 0, -1):
-        Ei, ri = E[i], r[i]
         m = cm[i]
-        r0, r1, r2 = ri[0], ri[1], ri[2]
+        r0, r1, r2 = r[i, 0], r[i, 1], r[i, 2]
         # hr = Eᵀ h (the composite's first moment in parent axes, about the child's origin)
-        hr0 = Ei[0, 0] * ch[i, 0] + Ei[1, 0] * ch[i, 1] + Ei[2, 0] * ch[i, 2]
-        hr1 = Ei[0, 1] * ch[i, 0] + Ei[1, 1] * ch[i, 1] + Ei[2, 1] * ch[i, 2]
-        hr2 = Ei[0, 2] * ch[i, 0] + Ei[1, 2] * ch[i, 1] + Ei[2, 2] * ch[i, 2]
+        hr0 = E[i, 0, 0] * ch[i, 0] + E[i, 1, 0] * ch[i, 1] + E[i, 2, 0] * ch[i, 2]
+        hr1 = E[i, 0, 1] * ch[i, 0] + E[i, 1, 1] * ch[i, 1] + E[i, 2, 1] * ch[i, 2]
+        hr2 = E[i, 0, 2] * ch[i, 0] + E[i, 1, 2] * ch[i, 1] + E[i, 2, 2] * ch[i, 2]
         # Ī' = Eᵀ Ī E − [hr]×[r]× − [r]×[hr]× − m [r]×[r]×, with [a]×[b]× = b aᵀ − (a·b) 1
         hr_r = hr0 * r0 + hr1 * r1 + hr2 * r2
         rr = r0 * r0 + r1 * r1 + r2 * r2
@@ -192,8 +193,8 @@ def _crba(axis: np.ndarray, prismatic: np.ndarray, mass: np.ndarray, hvec: np.nd
             for b in range(a, 3):
                 acc = 0.0
                 for k in range(3):
-                    t = cI[i, k, 0] * Ei[0, b] + cI[i, k, 1] * Ei[1, b] + cI[i, k, 2] * Ei[2, b]
-                    acc += Ei[k, a] * t
+                    t = cI[i, k, 0] * E[i, 0, b] + cI[i, k, 1] * E[i, 1, b] + cI[i, k, 2] * E[i, 2, b]
+                    acc += E[i, k, a] * t
                 acc -= rv[a] * hv[b] + hv[a] * rv[b] + m * rv[a] * rv[b]
                 if a == b:
                     acc += diag
@@ -204,28 +205,27 @@ def _crba(axis: np.ndarray, prismatic: np.ndarray, mass: np.ndarray, hvec: np.nd
         ch[i - 1, 0] += hr0 + m * r0
         ch[i - 1, 1] += hr1 + m * r1
         ch[i - 1, 2] += hr2 + m * r2
-    Fa, Fb = F[0], F[1]
+    # F[0]: the force column carried down the chain, F[1]: scratch
     for i in range(n):
         a0, a1, a2 = axis[i, 0], axis[i, 1], axis[i, 2]
         h0, h1, h2 = ch[i, 0], ch[i, 1], ch[i, 2]
-        Ic = cI[i]
         if prismatic[i]:       # F = Ic [0; a] = [h × a; m a]
-            Fa[0], Fa[1], Fa[2] = h1 * a2 - h2 * a1, h2 * a0 - h0 * a2, h0 * a1 - h1 * a0
-            Fa[3], Fa[4], Fa[5] = cm[i] * a0, cm[i] * a1, cm[i] * a2
+            F[0, 0], F[0, 1], F[0, 2] = h1 * a2 - h2 * a1, h2 * a0 - h0 * a2, h0 * a1 - h1 * a0
+            F[0, 3], F[0, 4], F[0, 5] = cm[i] * a0, cm[i] * a1, cm[i] * a2
         else:                  # F = Ic [a; 0] = [Ī a; a × h]
             for k in range(3):
-                Fa[k] = Ic[k, 0] * a0 + Ic[k, 1] * a1 + Ic[k, 2] * a2
-            Fa[3], Fa[4], Fa[5] = a1 * h2 - a2 * h1, a2 * h0 - a0 * h2, a0 * h1 - a1 * h0
+                F[0, k] = cI[i, k, 0] * a0 + cI[i, k, 1] * a1 + cI[i, k, 2] * a2
+            F[0, 3], F[0, 4], F[0, 5] = a1 * h2 - a2 * h1, a2 * h0 - a0 * h2, a0 * h1 - a1 * h0
         o = 3 if prismatic[i] else 0
-        M[i, i] = armature[i] + a0 * Fa[o] + a1 * Fa[o + 1] + a2 * Fa[o + 2]
+        M[i, i] = armature[i] + a0 * F[0, o] + a1 * F[0, o + 1] + a2 * F[0, o + 2]
         for j in range(i - 1, -1, -1):   # F ← X_{j+1}ᵀ F, then M[i, j] = S_jᵀ F
             for a in range(6):
-                Fb[a] = 0.0
-            _force_transform_back(E[j + 1], r[j + 1], Fa, Fb)
+                F[1, a] = 0.0
+            _force_transform_back(E, r, j + 1, F, 0, F, 1)
             for a in range(6):
-                Fa[a] = Fb[a]
+                F[0, a] = F[1, a]
             oj = 3 if prismatic[j] else 0
-            acc = axis[j, 0] * Fa[oj] + axis[j, 1] * Fa[oj + 1] + axis[j, 2] * Fa[oj + 2]
+            acc = axis[j, 0] * F[0, oj] + axis[j, 1] * F[0, oj + 1] + axis[j, 2] * F[0, oj + 2]
             M[i, j] = acc
             M[j, i] = acc
 
