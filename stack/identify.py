@@ -38,7 +38,9 @@ safe stop (0 V, servo disabled, the fault latched in the ServoIO; the CLI exits 
 * a direction check: a joint that speeds up *against* its voltage (|θ̇| above
   ``DIRECTION_RAD_S`` and rising, θ̇·u < 0, |u| above ``DIRECTION_MIN_V``) for ``DIRECTION_S`` is
   a motor (or encoder) wired backwards: a correct motor only moves against its voltage while it
-  is braked by it.  At the first motion of an open-loop ramp the sign of the motion must be the
+  is braked by it.  Both the joint's velocity and its own motion (M θ̇)_j / M_jj must do so: the
+  velocity alone is also dragged by the other joints' accelerations (a weakly held joint beside a
+  tested one looked reversed), the momentum over the joint's own inertia only by its own torque.  At the first motion of an open-loop ramp the sign of the motion must be the
   ramp's.  Either way the message says the sign looks wrong;
 * a time limit on the whole experiment (``TIME_LIMIT_S`` of servo time).
 """
@@ -106,6 +108,9 @@ class _Bench:
         self.tracking = np.zeros(self.n, dtype=bool)
         self.against = np.zeros(self.n, dtype=np.int64)
         self._last_speed = np.zeros(self.n)
+        self._own = np.zeros(self.n)                   # (M θ̇)_j / M_jj per joint
+        self._last_own = np.zeros(self.n)
+        self._mass = np.zeros((self.n, self.n))
         self._direction_ticks = max(1, round(DIRECTION_S / self.period))
         self.time_limit_s = TIME_LIMIT_S
         self.elapsed_s = 0.0
@@ -143,6 +148,13 @@ class _Bench:
     def supervise(self) -> None:
         """The checks of the module docstring, on this tick's angles, velocities and command."""
         lim = self.limits
+        # the direction check asks both the joint's velocity and its own motion, (M θ̇)_j / M_jj (its
+        # momentum of eq. (1) over its own inertia, which only its own torque changes), to speed up
+        # against its voltage: the velocity alone is also dragged along by the other joints'
+        # accelerations (a held joint beside a tested one, a tested one beside a runaway held one)
+        m = self.model.mass_matrix(self.theta, self._mass)
+        np.matmul(m, self.velocity, out=self._own)
+        self._own /= np.diagonal(m)
         for j in range(self.n):
             th, w = self.theta[j], self.pd_velocity[j]
             if not (lim[POS_LO, j] <= th <= lim[POS_HI, j]):
@@ -153,9 +165,9 @@ class _Bench:
                 err = self.ref[j] - th
                 if abs(err) > lim[FE_MIN, j] + lim[FE_PER_SPEED, j] * abs(self.ref_vel[j]):
                     self._trip(FaultCode.FOLLOWING_ERROR, j, f"|θd − θ| = {math.degrees(abs(err)):.2f}° (identify)")
-            speed, u = self.velocity[j], self.u[j]
-            if (abs(speed) > DIRECTION_RAD_S and abs(speed) > self._last_speed[j] and speed * u < 0.0
-                    and abs(u) > DIRECTION_MIN_V):
+            speed, own, u = self.velocity[j], self._own[j], self.u[j]
+            if (abs(u) > DIRECTION_MIN_V and self._speeding_against(speed, self._last_speed[j], u)
+                    and self._speeding_against(own, self._last_own[j], u)):
                 self.against[j] += 1
                 if self.against[j] >= self._direction_ticks:
                     self.wrong_sign(j, f"it sped up to {speed:+.2f} rad/s against {u:+.2f} V "
@@ -163,10 +175,15 @@ class _Bench:
             else:
                 self.against[j] = 0
             self._last_speed[j] = abs(speed)
+            self._last_own[j] = abs(own)
         self.tracking[:] = False
         if self.elapsed_s > self.time_limit_s:
             self._trip(FaultCode.DRIVE_INTERNAL, None,
                        f"identify exceeded its time limit of {self.time_limit_s:g} s of servo time")
+
+    @staticmethod
+    def _speeding_against(speed: float, last_speed: float, u: float) -> bool:
+        return abs(speed) > DIRECTION_RAD_S and abs(speed) > last_speed and speed * u < 0.0
 
     def wrong_sign(self, joint: int, how: str) -> None:
         self._trip(FaultCode.ENCODER, joint,

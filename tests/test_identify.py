@@ -109,6 +109,17 @@ def test_identify_with_a_motor_wired_backwards_exits_1_saying_the_sign_looks_wro
     assert status == 1 and "sign looks wrong" in err and "joint 2" in err and "Traceback" not in err
 
 
+def test_a_held_joint_dragged_by_the_tested_one_is_not_taken_for_a_reversed_motor() -> None:
+    """paper_simulation's weak PD lets joint 1's band test drag the held joint 2 faster than its
+    voltage brakes it: its velocity speeds up against its voltage although its own motion,
+    (M θ̇)_2 / M_22, does not.  Before the check asked both, this stopped with "the sign looks
+    wrong" on joint 2."""
+    cfg = load_config("configs/paper_simulation.yaml")
+    result = identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[0.0], repeats=1)
+    assert result["deadzone"]["right_V"] == pytest.approx([0.0, 0.0], abs=0.01)    # no band in that plant
+    assert result["deadzone"]["left_V"] == pytest.approx([0.0, 0.0], abs=0.01)
+
+
 def test_identify_has_a_time_limit(cfg: dict, monkeypatch) -> None:
     import stack.identify as ident
 
