@@ -130,3 +130,48 @@ def test_servostack_fuse_0_runs_the_per_call_tick(monkeypatch):
     assert not runner.loop.fuse
     runner.run(0)
     assert not calls and len(runner.trials) == 1
+
+
+def _urdf_runner(config: str, sets: list[str], fuse: bool = True, raw: dict | None = None):
+    cfg = load_config(config, ["trajectory.period_s=1.0", "trajectory.feasibility=warn"] + sets, raw=raw)
+    runner = build_runner(cfg)
+    runner.keep_records = True
+    runner.loop.fuse = fuse
+    return runner
+
+
+@pytest.mark.parametrize("config, sets", [
+    ("configs/three_link.yaml", []),
+    ("configs/three_link.yaml", ["driver.options.noise_counts=2.0", "driver.options.seed=3",
+                                 "controller.network.input=desired", "controller.model_coupling=decoupled"]),
+    ("configs/puma560.yaml", []),
+])
+def test_fused_tick_of_a_urdf_robot_equals_its_per_call_tick_to_the_last_digit(config, sets, monkeypatch):
+    """A URDF robot's fused tick: its serial-chain plant (``step_chain``) and nominal model
+    (``stack.robot.chain.inverse_inertia``) inside the segment kernel give the per-call numbers."""
+    pytest.importorskip("pinocchio")
+    fused, per_call = _urdf_runner(config, sets, True), _urdf_runner(config, sets, False)
+    assert unfusable(fused.loop) is None
+    calls = []
+    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: calls.append(1) or run_segments(*a, **k))
+    fused.run(1)
+    assert len(calls) == 3          # lead-in and 2 trials, each one compiled call
+    per_call.run(1)
+    assert len(calls) == 3
+    _same(fused, per_call)
+    np.testing.assert_array_equal(fused.io.plant.x, per_call.io.plant.x)
+
+
+def test_batch_of_urdf_and_closed_form_robots_equals_single_runs():
+    """Robots of different kinds and joint counts in one batch: each shape of state is one kernel
+    call, and every robot's results are its single run's."""
+    pytest.importorskip("pinocchio")
+    kinds = [("configs/three_link.yaml", [f"controller.network.seed={i}"]) for i in range(3)]
+    batch = [_urdf_runner(c, s) for c, s in kinds] + [_runner([]), _runner(["controller.network.seed=2"])]
+    assert all(unfusable(r.loop) is None for r in batch)
+    run_trials(batch, 1)
+    singles = [_urdf_runner(c, s) for c, s in kinds] + [_runner([]), _runner(["controller.network.seed=2"])]
+    for runner, single in zip(batch, singles):
+        single.loop.fuse = False
+        single.run(1)
+        _same(runner, single, tol=1e-12)

@@ -13,7 +13,7 @@ read the medians and the ratios, not single numbers.
 
 With Pinocchio installed (servostack[urdf]) it also measures the 6-axis URDF robot (the PUMA 560 of
 ``configs/puma560.yaml``): its full tick with the plant on the compiled serial-chain kernels
-(parameters read by Pinocchio; target >= 10,000 ticks/s) and with every plant RK4 stage calling
+(parameters read by Pinocchio; target >= 10,000 ticks/s), fused and per-call, and with every plant RK4 stage calling
 Pinocchio's ABA from Python (``robot.model.dynamics: pinocchio``), side by side.
 """
 from __future__ import annotations
@@ -165,10 +165,14 @@ def main() -> None:
         six = load_config(args.six_axis, args.set)
         ticks = max(2000, args.ticks // 10)
         rate = report(six, ticks, args.repeats, 10_000,
-                      f"\n{six['robot']['name']} ({six['robot']['joints']} joints, URDF), full tick, plant on the "
-                      f"compiled chain kernels ({six['driver']['options'].get('substeps', 4)} RK4 substeps), "
-                      "learning on")
+                      f"\n{six['robot']['name']} ({six['robot']['joints']} joints, URDF), full tick (fused: one "
+                      f"compiled call a segment), plant on the compiled chain kernels "
+                      f"({six['driver']['options'].get('substeps', 4)} RK4 substeps), learning on")
         print(f"ratio to the first config's tick in this run: {rate / paper:.3f} (a loaded machine slows both)")
+        six_per_call = report(six, max(1000, ticks // 5), args.repeats, None,
+                              f"{six['robot']['name']}, full tick, per-call (loop.fuse = False)",
+                              stages_too=False, fuse=False)
+        print(f"fused / per-call: {rate / six_per_call:.2f}x")
         pin_cfg = load_config(args.six_axis, args.set + ["robot.model.dynamics=pinocchio"])
         report(pin_cfg, max(500, ticks // 20), 1, None,
                f"\n{six['robot']['name']}, full tick, every plant RK4 stage and the nominal model "

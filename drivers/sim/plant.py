@@ -151,7 +151,9 @@ def _chain_derivatives(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prism
     n = v.shape[0]
     for j in range(n):
         w = x[n + j]
-        fric = (pa[A_DC, j] + pa[A_DS, j] * math.exp(-(w / pa[A_VS, j]) ** 2)) * math.tanh(w / pa[A_EPS, j])
+        ds = pa[A_DS, j]
+        fric = (pa[A_DC, j] + (ds * math.exp(-(w / pa[A_VS, j]) ** 2) if ds != 0.0 else 0.0)) \
+            * math.tanh(w / pa[A_EPS, j])
         te = pa[A_TE, j]
         target = pa[A_K, j] * (v[j] - pa[A_FV, j] * w)
         t = x[2 * n + j] if te > 0.0 else target

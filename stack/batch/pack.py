@@ -10,8 +10,9 @@ runner, the regression guard, saving weights, fault reports) works on the loop a
 
 ``unfusable(loop)`` says why a loop cannot run on the kernel (``None``: it can; ``ready(loop)``
 whether its state lets the next segment run there): the kernel covers
-the simulated AdeptOne closed-form plant, the low-pass / backward-difference velocity estimator
-and the paper's network controller (``controller.kind: nn`` with the closed-form nominal model);
+the simulated AdeptOne closed-form plant or a compiled serial chain (URDF robots of any n, with the
+nominal model of the same kind), the low-pass / backward-difference velocity estimator and the
+paper's network controller (``controller.kind: nn``);
 anything else (other drivers, estimators, controllers, a replaced method) runs the per-call path.
 """
 from __future__ import annotations
@@ -20,19 +21,65 @@ from typing import Callable
 
 import numpy as np
 
+from drivers.sim.plant import ChainStepper
 from drivers.sim.servo import SimServoIO
 from stack.batch import kernel as K
 from stack.controllers.neural import NeuralNetworkController
 from stack.velocity import LowPassDifference
 
+#: a closed-form robot's stand-ins for the serial-chain arguments (the kernel's types, no rows)
+_NO_CHAIN_PLANT = (np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.bool_),
+                   np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0), np.zeros(3), np.zeros((12, 0)))
+_NO_CHAIN_SCRATCH = (np.zeros((7, 0)), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros((0, 6)), np.zeros((0, 6)),
+                     np.zeros((0, 6)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((2, 6)),
+                     np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(0))
+_NO_CHAIN_MODEL = _NO_CHAIN_PLANT[:8] + (np.zeros(0),)
+#: a serial-chain robot's stand-ins for the closed-form plant's arguments
+_NO_PARAMS, _NO_WORK = np.zeros(3 + 2 * 12), np.zeros((6, 6))
+
+
+def _plant_chain(L: object) -> tuple:
+    """The plant's chain parameters as ``step_chain`` reads them (``ChainStepper.args``)."""
+    stepper = L.io.plant._stepper
+    return _NO_CHAIN_PLANT if stepper is None else stepper.args
+
+
+def _chain_scratch(L: object) -> tuple:
+    """``step_chain``'s work array and the chain kernels' scratch (the nominal model's too)."""
+    stepper = L.io.plant._stepper
+    return _NO_CHAIN_SCRATCH if stepper is None else (stepper.work, *stepper.scratch)
+
+
+def _model_chain(L: object) -> tuple:
+    """The nominal model's chain parameters and its ``inverse_inertia`` column scratch."""
+    m = L.controller.model
+    if m.closed_form:
+        return _NO_CHAIN_MODEL
+    c = m.model.chain
+    return (*c.model_args(), c.col)
+
+
+_PLANT_CHAIN = ("c_rot", "c_pos", "c_axis", "c_prismatic", "c_mass", "c_hvec", "c_ibar", "c_armature",
+                "c_gravity", "c_pa")
+_CHAIN_SCRATCH = ("c_work", "c_E", "c_r", "c_v", "c_a", "c_f", "c_cm", "c_ch", "c_cI", "c_F", "c_M", "c_L", "c_h")
+_MODEL_CHAIN = ("m_rot", "m_pos", "m_axis", "m_prismatic", "m_mass", "m_hvec", "m_ibar", "m_armature", "m_col")
+
+
+def _parts(names: tuple[str, ...], get: Callable[[object], tuple], state: bool) -> list[tuple[str, Callable, bool]]:
+    return [(name, lambda L, i=i: get(L)[i], state) for i, name in enumerate(names)]
+
+
 # the kernel's per-robot arguments, in its order, each with how to read it from a ControlLoop;
 # STATE fields are written by the kernel and given back by ``scatter``
 _FIELDS: list[tuple[str, Callable, bool]] = [
-    ("params", lambda L: L.io.plant.params, False),
+    ("params", lambda L: getattr(L.io.plant, "params", _NO_PARAMS), False),
     ("x", lambda L: L.io.plant.x, True),
-    ("work", lambda L: L.io.plant._work, True),
+    ("work", lambda L: getattr(L.io.plant, "_work", _NO_WORK), True),
     ("period", lambda L: L.io.plant.period_s, False),
     ("substeps", lambda L: L.io.plant.substeps, False),
+    ("chain", lambda L: L.io.plant._stepper is not None, False),
+    *_parts(_PLANT_CHAIN, _plant_chain, False),
+    *_parts(_CHAIN_SCRATCH, _chain_scratch, False),
     ("counts_per_rad", lambda L: L.io.plant.counts_per_rad, False),
     ("plant_bits", lambda L: L.io.plant.counter_bits, False),
     ("noise", None, False),
@@ -81,6 +128,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("kconst", lambda L: L.controller.model.k, False),
     ("coupled", lambda L: L.controller.model.coupled, False),
     ("linv", lambda L: L.controller.model.out, True),
+    *_parts(_MODEL_CHAIN, _model_chain, False),
     ("ring", lambda L: L.controller.sensitivity.ring, True),
     ("ring_state", lambda L: L.controller.sensitivity.ring_state, True),
     ("acc", lambda L: L.controller.sensitivity.acc, True),
@@ -105,7 +153,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
 ]
 #: the fields that live in a loop's own arrays (a single robot's are passed as views, no copy)
 _DERIVED = {"clock", "est", "dac", "dz"}
-_SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "plant_bits": np.int64, "enc_bits": np.int64,
+_SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "chain": np.bool_, "plant_bits": np.int64, "enc_bits": np.int64,
                  "deg": np.float64, "conditional": np.bool_, "mode": np.int64, "bipolar": np.bool_,
                  "skind": np.int64, "window_s": np.float64, "lam": np.float64, "norm_max": np.float64, "c_rate": np.float64,
                  "coupled": np.bool_, "dz_on": np.bool_, "dz_delta": np.float64}
@@ -119,11 +167,15 @@ def unfusable(loop: object) -> str | None:
     io = getattr(loop, "io", None)
     if type(io) is not SimServoIO:
         return "the driver is not the in-process simulated servo"
-    if io.plant._stepper is not None or loop.n != 2:
-        return "the simulated plant is not the AdeptOne closed form"
+    stepper = io.plant._stepper
+    if not (stepper is None and loop.n == 2 or type(stepper) is ChainStepper):
+        return "the simulated plant is neither the AdeptOne closed form nor a compiled serial chain"
     ctl = loop.controller
-    if type(ctl) is not NeuralNetworkController or not ctl.model.closed_form or ctl.observes:
-        return f"controller.kind {ctl.kind!r} (the kernel runs the paper's nn controller, closed-form model)"
+    if type(ctl) is not NeuralNetworkController or ctl.observes:
+        return f"controller.kind {ctl.kind!r} (the kernel runs the paper's nn controller)"
+    nominal_chain = getattr(ctl.model.model, "chain", None) is not None
+    if not (ctl.model.closed_form if stepper is None else nominal_chain and ctl.model.model.joints == loop.n):
+        return "the nominal model is not of the plant's kind (closed form, or a compiled serial chain)"
     if type(loop.estimator) is not LowPassDifference:
         return "controller.velocity.kind (the kernel runs lowpass and backward_difference)"
     replaced = [(obj, name) for obj, names in ((io, ("read", "write", "_read", "_write")),

@@ -27,7 +27,8 @@ from stack.robot import RobotModel
 from stack.network import NeuralController, forward, learn
 from stack.pid import pid_step
 from stack.safety import project_weights
-from stack.sensitivity import Sensitivity, update_b
+from stack.robot.adeptone import inverse_inertia
+from stack.sensitivity import Sensitivity, accumulate_b
 from stack.weights import load_weights, save_weights
 
 MEASURED, ERROR, DESIRED = 0, 1, 2
@@ -82,18 +83,30 @@ def linear_step(C: np.ndarray, c_rate: float, gamma: np.ndarray, g: np.ndarray, 
 
 
 @njit
+def nn_learn_step(kind: int, dt: float, window_s: float, linv: np.ndarray, ring: np.ndarray,
+                  ring_state: np.ndarray, acc: np.ndarray, b: np.ndarray, e: np.ndarray, x: np.ndarray,
+                  f: np.ndarray, W: np.ndarray, V: np.ndarray, gamma: np.ndarray, lam: float, bipolar: bool,
+                  g: np.ndarray, dv: np.ndarray, norm_max: float, C: np.ndarray, c_rate: float) -> bool:
+    """Given this tick's L̄⁻¹(θ) of any nominal model (eq. 25): b of eq. (27), the gradient step of
+    eqs. (12)-(21) (and ΔC_ik = c·γ_k g_k q_i, the same gradient for the linear path), and the
+    projection into the weight ball, in one kernel call.  False if a weight is not finite."""
+    accumulate_b(kind, dt, window_s, linv, ring, ring_state, acc, b)
+    learn(e, b, x, f, W, V, gamma, lam, bipolar, g, dv)
+    ok = linear_step(C, c_rate, gamma, g, x)
+    return project_weights(W, V, norm_max) and ok
+
+
+@njit
 def nn_adapt(kind: int, dt: float, window_s: float, theta: np.ndarray, model: np.ndarray,
              k: np.ndarray, coupled: bool, linv: np.ndarray, ring: np.ndarray, ring_state: np.ndarray,
              acc: np.ndarray, b: np.ndarray, e: np.ndarray, x: np.ndarray, f: np.ndarray,
              W: np.ndarray, V: np.ndarray, gamma: np.ndarray, lam: float, bipolar: bool,
              g: np.ndarray, dv: np.ndarray, norm_max: float, C: np.ndarray, c_rate: float) -> bool:
-    """b of eq. (27), the gradient step of eqs. (12)-(21) (and ΔC_ik = c·γ_k g_k q_i, the same
-    gradient for the linear path), and the projection into the weight ball, in one kernel call.
-    False if a weight is not finite."""
-    update_b(kind, dt, window_s, theta, model, k, coupled, linv, ring, ring_state, acc, b)
-    learn(e, b, x, f, W, V, gamma, lam, bipolar, g, dv)
-    ok = linear_step(C, c_rate, gamma, g, x)
-    return project_weights(W, V, norm_max) and ok
+    """``nn_learn_step`` for the AdeptOne closed form: L̄⁻¹(θ) from ``model`` = [a1, a2, a3] and the
+    torque constants ``k`` (``stack.robot.adeptone``), in the same call."""
+    inverse_inertia(theta[1], model[0], model[1], model[2], k, coupled, linv)
+    return nn_learn_step(kind, dt, window_s, linv, ring, ring_state, acc, b, e, x, f, W, V, gamma, lam,
+                         bipolar, g, dv, norm_max, C, c_rate)
 
 
 class NeuralNetworkController(Controller):
@@ -155,9 +168,9 @@ class NeuralNetworkController(Controller):
     def _adapt(self, k: int, theta: np.ndarray, vel: np.ndarray, dt: float, norm_max: float) -> bool:
         s, m, net = self.sensitivity, self.model, self.network                 # eqs. (12)-(27)
         if not m.closed_form:       # any RobotModel: L̄⁻¹ through the model, then the same step
-            net.learn(self.e, s.update(theta, dt))
-            ok = linear_step(self.C, self.c_rate, net.gamma, net._g, net.x)
-            return project_weights(net.W, net.V, norm_max) and ok
+            return nn_learn_step(s.kind, dt, s.window_s, m.inverse_inertia(theta), s.ring, s.ring_state,
+                                 s.acc, s.b, self.e, net.x, net.f, net.W, net.V, net.gamma, net.lam,
+                                 net.bipolar, net._g, net._delta, norm_max, self.C, self.c_rate)
         return nn_adapt(s.kind, dt, s.window_s, theta, m.params, m.k, m.coupled, m.out, s.ring,
                         s.ring_state, s.acc, s.b, self.e, net.x, net.f, net.W, net.V, net.gamma,
                         net.lam, net.bipolar, net._g, net._delta, norm_max, self.C, self.c_rate)

@@ -251,9 +251,9 @@ def crba(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismatic: np.ndarr
 
 
 @njit
-def cholesky_solve(M: np.ndarray, b: np.ndarray, L: np.ndarray, out: np.ndarray) -> None:
-    """out = M⁻¹ b for a symmetric positive-definite M (Cholesky M = L Lᵀ; L is scratch)."""
-    n = b.shape[0]
+def cholesky_factor(M: np.ndarray, L: np.ndarray) -> None:
+    """M = L Lᵀ for a symmetric positive-definite M (the lower triangle of L is written)."""
+    n = M.shape[0]
     for i in range(n):
         for j in range(i + 1):
             acc = M[i, j]
@@ -263,6 +263,12 @@ def cholesky_solve(M: np.ndarray, b: np.ndarray, L: np.ndarray, out: np.ndarray)
                 L[i, i] = math.sqrt(acc)
             else:
                 L[i, j] = acc / L[j, j]
+
+
+@njit
+def cholesky_substitute(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """out = (L Lᵀ)⁻¹ b by forward and back substitution on a factor of ``cholesky_factor``."""
+    n = b.shape[0]
     for i in range(n):
         acc = b[i]
         for k in range(i):
@@ -273,6 +279,13 @@ def cholesky_solve(M: np.ndarray, b: np.ndarray, L: np.ndarray, out: np.ndarray)
         for k in range(i + 1, n):
             acc -= L[k, i] * out[k]
         out[i] = acc / L[i, i]
+
+
+@njit
+def cholesky_solve(M: np.ndarray, b: np.ndarray, L: np.ndarray, out: np.ndarray) -> None:
+    """out = M⁻¹ b for a symmetric positive-definite M (Cholesky M = L Lᵀ; L is scratch)."""
+    cholesky_factor(M, L)
+    cholesky_substitute(L, b, out)
 
 
 @njit
@@ -311,10 +324,11 @@ def inverse_inertia(rot: np.ndarray, pos: np.ndarray, axis: np.ndarray, prismati
                 out[i, j] = k[j] / M[j, j] if i == j else 0.0
         return
     unit = F[0, :n]
+    cholesky_factor(M, L)                  # once: each column of M⁻¹ is a substitution on it
     for j in range(n):
         for i in range(n):
             unit[i] = 1.0 if i == j else 0.0
-        cholesky_solve(M, unit, L, col)
+        cholesky_substitute(L, unit, col)
         for i in range(n):
             out[i, j] = col[i] * k[j]
 
