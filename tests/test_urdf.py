@@ -1,5 +1,6 @@
 """URDF robots through Pinocchio: the checks on the file, the compiled chain kernels against
-Pinocchio, the planar 2-link URDF against the AdeptOne closed form, and n-joint runs."""
+Pinocchio, the planar 2-link URDF against the AdeptOne closed form, the 3-link against the planar 3R closed
+form, and n-joint runs."""
 from __future__ import annotations
 
 import copy
@@ -69,6 +70,48 @@ def test_planar_urdf_plant_steps_like_the_compiled_closed_form(adeptone: dict) -
         urdf.step(u)
     assert np.abs(fast.x[:2]).max() > 0.5
     np.testing.assert_allclose(urdf.x, fast.x, rtol=0, atol=1e-9)
+
+
+def _planar_3r(q: np.ndarray, lengths, coms, masses, inertias, gravity: np.ndarray) -> tuple:
+    """M(q) and g(q) of a planar 3R arm of rods in the x-z plane (axes along y), in closed form:
+    M = Σ m_i J_viᵀ J_vi + I_i J_ωiᵀ J_ωi and g_j = −Σ m_i gᵀ ∂p_i/∂q_j (Spong, Hutchinson &
+    Vidyasagar 2006, eqs. 7.48, 7.55), with link i along d(φ_i) = (cos φ_i, 0, −sin φ_i),
+    φ_i = q_1 + ... + q_i (a positive turn about y takes x towards −z)."""
+    phi = np.cumsum(q)
+    dd = np.stack([-np.sin(phi), np.zeros(3), -np.cos(phi)], axis=1)       # ∂d_k/∂φ_k
+    M, g = np.zeros((3, 3)), np.zeros(3)
+    for i in range(3):
+        Jv = np.zeros((3, 3))
+        for j in range(i + 1):
+            for k in range(j, i + 1):
+                Jv[:, j] += (coms[i] if k == i else lengths[k]) * dd[k]
+        Jw = np.array([1.0 if j <= i else 0.0 for j in range(3)])
+        M += masses[i] * Jv.T @ Jv + inertias[i] * np.outer(Jw, Jw)
+        g -= masses[i] * Jv.T @ gravity
+    return M, g
+
+
+def test_three_link_urdf_equals_the_planar_3r_closed_form() -> None:
+    """The 3-link arm where it coincides with a closed form (a planar 3R arm of rods): M to 1e-12,
+    h = C(q, q̇) q̇ + g(q) with C from the Christoffel symbols of the closed-form M (central
+    differences) to 1e-7, over random states."""
+    model = robot_model_from_config(load_config(CONFIGS / "three_link.yaml")["robot"])
+    armature = model.chain.armature
+    args = ([0.5, 0.4, 0.3], [0.25, 0.2, 0.15], [8.0, 5.0, 2.0], [8.0 * 0.25 / 12, 5.0 * 0.16 / 12,
+                                                                   2.0 * 0.09 / 12], model.chain.gravity)
+    assert np.linalg.norm(model.chain.gravity) == pytest.approx(9.81, rel=1e-3)
+    eps = 1e-6
+    for q, qd, _ in _states(3):
+        M, g = _planar_3r(q, *args)
+        np.testing.assert_allclose(model.mass_matrix(q), M + np.diag(armature), rtol=0, atol=1e-12)
+        dM = np.zeros((3, 3, 3))                 # dM[k] = ∂M/∂q_k
+        for k in range(3):
+            step = np.zeros(3)
+            step[k] = eps
+            dM[k] = (_planar_3r(q + step, *args)[0] - _planar_3r(q - step, *args)[0]) / (2 * eps)
+        coriolis = np.array([sum(0.5 * (dM[i][k, j] + dM[j][k, i] - dM[k][i, j]) * qd[i] * qd[j]
+                                 for i in range(3) for j in range(3)) for k in range(3)])
+        np.testing.assert_allclose(model.bias(q, qd), coriolis + g, rtol=0, atol=1e-7)
 
 
 @pytest.mark.parametrize("name", ["three_link", "puma560"])
