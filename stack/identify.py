@@ -16,7 +16,8 @@ written here):
    about sqrt(2·MOTION_RAD_S·r·L̄) volts (L̄ = inertia/torque constant, r the ramp rate), which is
    why the ramp rate is reported beside the result.
 2. **Moving band test** (``identify_deadzone``): the dead band itself, separated from friction.
-   With the joint moving at a steady speed, a test voltage u_t is held for ``BAND_WINDOW_S`` and the
+   With the joint moving at a steady speed, a test voltage u_t is held for ``BAND_WINDOW_S`` (shorter
+   for a light joint, ``band_window``, so that it neither stops nor reverses inside it) and the
    acceleration measured (quadratic fit).  Friction depends on the sign of the velocity, the
    amplifier's dead band on the sign of the voltage, so while moving the acceleration is
    a(u_t) = c_s + s_r·max(u_t − b_r, 0) + s_l·min(u_t − b_l, 0): flat inside the band, linear
@@ -65,7 +66,9 @@ MOTION_WINDOW_S = 0.02       # least-squares velocity window for the detection
 BAND_SPEED_RAD_S = 0.8       # joint speed during the band test
 BAND_SETTLE_S = 0.15         # steady PD tracking before each test voltage
 BAND_SKIP_S = 0.01           # skip after switching to the test voltage (electrical lag)
-BAND_WINDOW_S = 0.06         # test voltage held this long
+BAND_WINDOW_S = 0.06         # test voltage held this long (at most; see ``band_window``)
+BAND_MIN_WINDOW_S = 0.015    # ... and at least this long
+BAND_SPEED_CHANGE = 0.5      # the largest test voltage may change the speed by this fraction of it
 BAND_POINTS = 8              # test voltages per direction of motion
 MAX_RAMP_V = 5.0             # a ramp that reaches this without motion is reported as a failure
 DIRECTION_RAD_S = 0.05       # direction check: speeding up against the voltage above this speed ...
@@ -274,8 +277,21 @@ def _acceleration(times: np.ndarray, angles: np.ndarray) -> tuple[float, float]:
     return 2.0 * c2, c1
 
 
-def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: float) -> float:
-    """Accelerate to a steady speed, hold ``u_test`` for the window; returns the acceleration."""
+def band_window(bench: _Bench, joint: int, u_max: float) -> float:
+    """The band test's window for ``joint``: ``BAND_WINDOW_S``, shortened (to no less than
+    ``BAND_MIN_WINDOW_S``) so that the largest test voltage, at the robot model's K r / M_jj (eq. 22's
+    L̄⁻¹ without the band), changes the joint's speed by at most ``BAND_SPEED_CHANGE`` of it: a light
+    joint that stops or reverses inside the window turns its friction over and breaks the hinge
+    model (on a 3-joint arm the distal joints' bands came out 18 % and 51 % off)."""
+    m = bench.model.mass_matrix(bench.theta)[joint, joint]
+    accel = bench.model.actuators.joint_torque_per_volt[joint] * abs(u_max) / m
+    limit = BAND_SPEED_CHANGE * BAND_SPEED_RAD_S / accel if accel > 0.0 else BAND_WINDOW_S
+    return float(min(BAND_WINDOW_S, max(BAND_MIN_WINDOW_S, limit)))
+
+
+def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: float,
+               window_s: float = BAND_WINDOW_S) -> float:
+    """Accelerate to a steady speed, hold ``u_test`` for ``window_s``; returns the acceleration."""
     speed = direction * BAND_SPEED_RAD_S
     p = bench.period
     ramp_up = int(0.1 / p)
@@ -288,7 +304,7 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
         bench.u[joint] = bench.pd(joint, ref, vref)
         bench.tick()
     times, angles = [], []
-    for k in range(int((BAND_SKIP_S + BAND_WINDOW_S) / p)):
+    for k in range(int((BAND_SKIP_S + window_s) / p)):
         bench.hold_others(joint)
         bench.u[joint] = u_test
         bench.tick()
@@ -405,6 +421,7 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
     try:
         bench.start()
         home = bench.theta.copy()
+        windows = [BAND_WINDOW_S] * bench.n
         for j in range(bench.n):
             ba = {1: [], -1: []}
             band = {"right": [], "left": []}
@@ -425,11 +442,13 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
                         tests = np.linspace(left_min - 0.6 * abs(left_min) - 0.3,
                                             right_max + 0.6 * right_max + 0.3, BAND_POINTS)
                         us, ss, acc = [], [], []
+                        window = band_window(bench, j, float(np.abs(tests).max()))
+                        windows[j] = window
                         for u_t in tests:
                             for direction in (1, -1):
                                 us.append(u_t)
                                 ss.append(direction)
-                                acc.append(_band_test(bench, j, direction, float(u_t), target))
+                                acc.append(_band_test(bench, j, direction, float(u_t), target, window))
                         a = np.asarray(acc)
                         ok = np.isfinite(a)
                         br, bl = _hinge_fit(np.asarray(us)[ok], np.asarray(ss)[ok], a[ok],
@@ -454,7 +473,7 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
         "detection": {"counts": MOTION_COUNTS, "velocity_rad_s": MOTION_RAD_S,
                       "window_s": MOTION_WINDOW_S},
         "band_test": {"enabled": band_test, "speed_rad_s": BAND_SPEED_RAD_S,
-                      "window_s": BAND_WINDOW_S, "points_per_direction": BAND_POINTS},
+                      "window_s": windows, "points_per_direction": BAND_POINTS},
         "joints": joints,
         "deadzone": {"right_V": [max(0.0, jr[key_r]["mean"]) for jr in joints],
                      "left_V": [min(0.0, jr[key_l]["mean"]) for jr in joints]},

@@ -172,3 +172,27 @@ def test_a_gravity_loaded_arm_is_refused_before_anything_moves(config, joint, wh
     err = capsys.readouterr().err
     assert status == 2 and f"robot.model: joint {joint} carries" in err and "V of gravity" in err, err
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_identify_finds_the_band_of_a_horizontal_three_joint_urdf_arm(tmp_path) -> None:
+    """Identification for n joints: the 3-link arm turned horizontal (its joint axes vertical, so
+    gravity loads no joint) with a dead band per joint; every joint's band within 15 %.  Measured:
+    right 0.507 / 0.395 / 0.333 V, left -0.603 / -0.370 / -0.339 V (the light distal joint is the
+    worst, 11-13 %; with the AdeptOne's fixed 60 ms band window joints 2 and 3 were 18 % and 51 % off)."""
+    pytest.importorskip("pinocchio")
+    from tests.conftest import CONFIGS
+
+    urdf = (CONFIGS / "robots" / "three_link.urdf").read_text(encoding="utf-8")
+    (tmp_path / "flat3.urdf").write_text(urdf.replace('<axis xyz="0 1 0"/>', '<axis xyz="0 0 1"/>'),
+                                         encoding="utf-8")
+    robot = (CONFIGS / "robots" / "three_link.yaml").read_text(encoding="utf-8")
+    (tmp_path / "flat3.yaml").write_text(robot.replace("urdf: three_link.urdf", f"urdf: {tmp_path / 'flat3.urdf'}"),
+                                         encoding="utf-8")
+    run = CONFIGS / "three_link.yaml"
+    (tmp_path / "run.yaml").write_text(run.read_text(encoding="utf-8").replace(
+        "extends: robots/three_link.yaml", "extends: flat3.yaml"), encoding="utf-8")
+    band = {"right_V": [0.5, 0.4, 0.3], "left_V": [-0.6, -0.35, -0.3]}
+    cfg = load_config(tmp_path / "run.yaml", [f"robot.deadband.{k}={v}" for k, v in band.items()])
+    result = identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[0.0], repeats=1)
+    for key, true in band.items():
+        assert result["deadzone"][key] == pytest.approx(true, rel=0.15), key
