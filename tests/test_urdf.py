@@ -134,6 +134,40 @@ def test_compiled_chain_equals_pinocchio(name: str) -> None:
         np.testing.assert_allclose(out, pin.aba(model, data, q, qd, x), rtol=0, atol=1e-9)
 
 
+def test_compiled_chain_with_prismatic_and_unaligned_joints_equals_pinocchio(tmp_path: Path) -> None:
+    """A revolute-prismatic-revolute-prismatic chain with tilted axes, rotated origins, offset
+    centres of mass and full inertia tensors: the compiled kernels' prismatic and unaligned branches
+    against Pinocchio (the shipped robots are all revolute)."""
+    def inertial(m: float, c: str) -> str:
+        return (f'<inertial><origin xyz="{c}" rpy="0.1 -0.2 0.3"/><mass value="{m}"/><inertia ixx="0.03" '
+                f'ixy="0.004" ixz="-0.002" iyy="0.02" iyz="0.003" izz="0.025"/></inertial>')
+
+    joints = [("revolute", "0 0 1", "0 0 0.2", "0 0 0"), ("prismatic", "0.6 0 0.8", "0.3 0.1 0", "0.2 0 -0.1"),
+              ("revolute", "1 0 0", "0 0.25 0.05", "-0.3 0.4 0.1"), ("prismatic", "0 1 0", "0.1 0 0.15", "0 0.5 0")]
+    body, parent = "", "base"
+    for i, (kind, axis, xyz, rpy) in enumerate(joints):
+        body += (f'<joint name="j{i}" type="{kind}"><parent link="{parent}"/><child link="l{i}"/>'
+                 f'<origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="{axis}"/>'
+                 '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>'
+                 f'<link name="l{i}">{inertial(1.0 + i, f"0.05 {0.02 * i} -0.03")}</link>')
+        parent = f"l{i}"
+    path = _write(tmp_path, body)
+    model, _ = load_urdf(path, 4, np.array([0.1, 0.2, 0.3, 0.4]))
+    chain = chain_from_pinocchio(model)
+    assert list(chain.prismatic) == [False, True, False, True]
+    data = model.createData()
+    M, h, out = np.zeros((4, 4)), np.zeros(4), np.zeros(4)
+    for q, qd, x in _states(4):
+        chain.mass_matrix(q, M)
+        np.testing.assert_allclose(M, pin.crba(model, data, q), rtol=0, atol=1e-9)
+        chain.bias(q, qd, h)
+        np.testing.assert_allclose(h, pin.nonLinearEffects(model, data, q, qd), rtol=0, atol=1e-9)
+        chain.inverse_dynamics(q, qd, x, out)
+        np.testing.assert_allclose(out, pin.rnea(model, data, q, qd, x), rtol=0, atol=1e-9)
+        chain.forward_dynamics(q, qd, x, out)
+        np.testing.assert_allclose(out, pin.aba(model, data, q, qd, x), rtol=0, atol=1e-9)
+
+
 def test_gravity_of_the_puma_is_the_published_load() -> None:
     """Stretched-out shoulder (q = 0 in the AKB frames): joint 2 holds about 37 N·m (AKB 1986)."""
     model, _ = load_urdf(ROBOTS / "puma560.urdf", 6)
