@@ -175,3 +175,22 @@ def test_batch_of_urdf_and_closed_form_robots_equals_single_runs():
         single.loop.fuse = False
         single.run(1)
         _same(runner, single, tol=1e-12)
+
+
+def test_fused_tick_fault_of_a_urdf_robot_is_the_per_call_fault(monkeypatch):
+    """A URDF robot that trips its following-error limit on the fused tick stops at the same tick,
+    with the same fault and the same safe state, as on the per-call tick."""
+    pytest.importorskip("pinocchio")
+    sets = ["safety.following_error.min_deg=[0.3, 0.3, 0.3]", "safety.following_error.per_speed_s=0.0"]
+    fused, per_call = _urdf_runner("configs/three_link.yaml", sets, True), \
+        _urdf_runner("configs/three_link.yaml", sets, False)
+    faulted = []
+    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: [
+        faulted.append(seg.fault is not None and seg.ticks > 0) or seg for seg in run_segments(*a, **k)])
+    fused.run(1)
+    assert any(faulted)             # the fault came from inside a compiled segment, not before one
+    per_call.run(1)
+    assert fused.faults and fused.faults[0].code.name == "FOLLOWING_ERROR"
+    _same(fused, per_call)
+    np.testing.assert_array_equal(fused.io.plant.x, per_call.io.plant.x)
+    assert not fused.io.enabled and fused.loop.learning_frozen and not fused.io.applied_volts.any()
