@@ -8,8 +8,8 @@
 compensation → voltage limit → write (the ServoIO base's clip, the D/A, the RK4 plant of eqs. 1-3)
 → record, with the plant and the nominal model of either the AdeptOne closed form
 (``step_plant``, ``stack.robot.adeptone``) or a compiled serial chain (``chain``: ``step_chain``,
-``stack.robot.chain``: URDF robots of any n).  It calls the very kernels the per-call path calls, in the same order on the same
-numbers, so its results are the per-call path's to the last digit.
+``stack.robot.chain``: URDF robots of any n).  It calls the very kernels the per-call path calls,
+in the same order on the same numbers, so its results are the per-call path's to the last digit.
 
 ``run_batch`` runs ``robot_segment`` for every active robot of a struct-of-arrays batch (leading
 axis = robot), in parallel over robots (``prange``: numba's threads, ``numba.set_num_threads``).
@@ -83,7 +83,8 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
                   skind: int, window_s: float, model: np.ndarray, kconst: np.ndarray, coupled: bool,
                   linv: np.ndarray, m_rot: np.ndarray, m_pos: np.ndarray, m_axis: np.ndarray,
                   m_prismatic: np.ndarray, m_mass: np.ndarray, m_hvec: np.ndarray, m_ibar: np.ndarray,
-                  m_armature: np.ndarray, m_col: np.ndarray, ring: np.ndarray, ring_state: np.ndarray, acc: np.ndarray,
+                  m_armature: np.ndarray, m_col: np.ndarray, ring: np.ndarray, ring_state: np.ndarray,
+                  acc: np.ndarray,
                   b: np.ndarray, gamma: np.ndarray, lam: float, g: np.ndarray, dv: np.ndarray,
                   norm_max: float, C: np.ndarray, c_rate: float,
                   limits: np.ndarray, where: np.ndarray, budget: np.ndarray, volt_limit: np.ndarray,
@@ -182,7 +183,8 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
 @njit(parallel=True)
 def run_batch(active, ticks, nn_output, learning, pos_d, vel_d, vel_cmp, acc_d, params, x, work, period,
               substeps, chain, c_rot, c_pos, c_axis, c_prismatic, c_mass, c_hvec, c_ibar, c_armature, c_gravity,
-              c_pa, c_work, c_E, c_r, c_v, c_a, c_f, c_cm, c_ch, c_cI, c_F, c_M, c_L, c_h, counts_per_rad, plant_bits, noise, zero, clock, dac, dac_counts, volts, io_limit,
+              c_pa, c_work, c_E, c_r, c_v, c_a, c_f, c_cm, c_ch, c_cI, c_F, c_M, c_L, c_h, counts_per_rad,
+              plant_bits, noise, zero, clock, dac, dac_counts, volts, io_limit,
               command, counts, enc_last, enc_total, enc_bits, rad_per_count, enc_offset, theta, fresh,
               none_fresh, stale, est_last, est_age, vel, est, qd, ad, e, deg, gains, conditional, integ,
               saturated, u_l, mode, in_scale, xin, W, V, bipolar, f, u_n, skind, window_s, model, kconst,

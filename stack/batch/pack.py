@@ -65,8 +65,9 @@ _CHAIN_SCRATCH = ("c_work", "c_E", "c_r", "c_v", "c_a", "c_f", "c_cm", "c_ch", "
 _MODEL_CHAIN = ("m_rot", "m_pos", "m_axis", "m_prismatic", "m_mass", "m_hvec", "m_ibar", "m_armature", "m_col")
 
 
-def _parts(names: tuple[str, ...], get: Callable[[object], tuple], state: bool) -> list[tuple[str, Callable, bool]]:
-    return [(name, lambda L, i=i: get(L)[i], state) for i, name in enumerate(names)]
+def _parts(names: tuple[str, ...], get: Callable[[object], tuple]) -> list[tuple[str, Callable, bool]]:
+    """Fields read from the tuple ``get`` returns, one per name (read-only: not given back)."""
+    return [(name, lambda L, i=i: get(L)[i], False) for i, name in enumerate(names)]
 
 
 # the kernel's per-robot arguments, in its order, each with how to read it from a ControlLoop;
@@ -78,8 +79,8 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("period", lambda L: L.io.plant.period_s, False),
     ("substeps", lambda L: L.io.plant.substeps, False),
     ("chain", lambda L: L.io.plant._stepper is not None, False),
-    *_parts(_PLANT_CHAIN, _plant_chain, False),
-    *_parts(_CHAIN_SCRATCH, _chain_scratch, False),
+    *_parts(_PLANT_CHAIN, _plant_chain),
+    *_parts(_CHAIN_SCRATCH, _chain_scratch),
     ("counts_per_rad", lambda L: L.io.plant.counts_per_rad, False),
     ("plant_bits", lambda L: L.io.plant.counter_bits, False),
     ("noise", None, False),
@@ -128,7 +129,7 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
     ("kconst", lambda L: L.controller.model.k, False),
     ("coupled", lambda L: L.controller.model.coupled, False),
     ("linv", lambda L: L.controller.model.out, True),
-    *_parts(_MODEL_CHAIN, _model_chain, False),
+    *_parts(_MODEL_CHAIN, _model_chain),
     ("ring", lambda L: L.controller.sensitivity.ring, True),
     ("ring_state", lambda L: L.controller.sensitivity.ring_state, True),
     ("acc", lambda L: L.controller.sensitivity.acc, True),
@@ -153,7 +154,8 @@ _FIELDS: list[tuple[str, Callable, bool]] = [
 ]
 #: the fields that live in a loop's own arrays (a single robot's are passed as views, no copy)
 _DERIVED = {"clock", "est", "dac", "dz"}
-_SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "chain": np.bool_, "plant_bits": np.int64, "enc_bits": np.int64,
+_SCALAR_TYPES = {"period": np.float64, "substeps": np.int64, "chain": np.bool_, "plant_bits": np.int64,
+                 "enc_bits": np.int64,
                  "deg": np.float64, "conditional": np.bool_, "mode": np.int64, "bipolar": np.bool_,
                  "skind": np.int64, "window_s": np.float64, "lam": np.float64, "norm_max": np.float64, "c_rate": np.float64,
                  "coupled": np.bool_, "dz_on": np.bool_, "dz_delta": np.float64}
