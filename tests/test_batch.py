@@ -48,6 +48,20 @@ def _same(a, b, tol: float = 0.0) -> None:
     assert [f.as_dict() for f in a.faults] == [f.as_dict() for f in b.faults]
 
 
+def _assert_fused_equals_per_call(fused, per_call, learning_trials: int, monkeypatch) -> None:
+    """Run both; the fused runner takes one compiled call per segment (lead-in and each trial), the
+    per-call runner none, and their results and plant states are the same to the last digit."""
+    assert unfusable(fused.loop) is None
+    calls = []
+    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: calls.append(1) or run_segments(*a, **k))
+    fused.run(learning_trials)
+    assert len(calls) == learning_trials + 2          # lead-in, trial 0 and the learning trials
+    per_call.run(learning_trials)
+    assert len(calls) == learning_trials + 2
+    _same(fused, per_call)
+    np.testing.assert_array_equal(fused.io.plant.x, per_call.io.plant.x)
+
+
 @pytest.mark.parametrize("sets", [
     [],
     ["driver.options.noise_counts=3.0", "driver.options.seed=7"],
@@ -60,16 +74,8 @@ def _same(a, b, tol: float = 0.0) -> None:
 ])
 def test_fused_tick_equals_per_call_tick_to_the_last_digit(sets, monkeypatch):
     fused, per_call = _runner(sets, True), _runner(sets, False)
-    assert unfusable(fused.loop) is None
-    calls = []
-    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: calls.append(1) or run_segments(*a, **k))
-    fused.run(2)
-    assert len(calls) == 4          # lead-in and 3 trials, each one compiled call
-    per_call.run(2)
-    assert len(calls) == 4
-    _same(fused, per_call)
+    _assert_fused_equals_per_call(fused, per_call, 2, monkeypatch)
     assert fused.io.plant.ticks == per_call.io.plant.ticks
-    np.testing.assert_array_equal(fused.io.plant.x, per_call.io.plant.x)
     assert fused.io.plant._rng.random() == per_call.io.plant._rng.random()
 
 
@@ -151,15 +157,7 @@ def test_fused_tick_of_a_urdf_robot_equals_its_per_call_tick_to_the_last_digit(c
     (``stack.robot.chain.inverse_inertia``) inside the segment kernel give the per-call numbers."""
     pytest.importorskip("pinocchio")
     fused, per_call = _urdf_runner(config, sets, True), _urdf_runner(config, sets, False)
-    assert unfusable(fused.loop) is None
-    calls = []
-    monkeypatch.setattr(engine, "run_segments", lambda *a, **k: calls.append(1) or run_segments(*a, **k))
-    fused.run(1)
-    assert len(calls) == 3          # lead-in and 2 trials, each one compiled call
-    per_call.run(1)
-    assert len(calls) == 3
-    _same(fused, per_call)
-    np.testing.assert_array_equal(fused.io.plant.x, per_call.io.plant.x)
+    _assert_fused_equals_per_call(fused, per_call, 1, monkeypatch)
 
 
 def test_batch_of_urdf_and_closed_form_robots_equals_single_runs():

@@ -114,12 +114,9 @@ def test_three_link_urdf_equals_the_planar_3r_closed_form() -> None:
         np.testing.assert_allclose(model.bias(q, qd), coriolis + g, rtol=0, atol=1e-7)
 
 
-@pytest.mark.parametrize("name", ["three_link", "puma560"])
-def test_compiled_chain_equals_pinocchio(name: str) -> None:
-    """RNEA, CRBA and forward dynamics of the compiled kernels against Pinocchio's RNEA, CRBA, ABA."""
-    model, _ = load_urdf(ROBOTS / f"{name}.urdf", None, np.linspace(0.1, 0.6, pin.buildModelFromUrdf(
-        str(ROBOTS / f"{name}.urdf")).nv))
-    chain = chain_from_pinocchio(model)
+def _assert_chain_equals_pinocchio(model, chain) -> None:
+    """The compiled kernels' CRBA, RNEA (h and τ) and forward dynamics against Pinocchio's CRBA,
+    non-linear effects, RNEA and ABA, to 1e-9, over random states."""
     data = model.createData()
     n = model.nv
     M, h, out = np.zeros((n, n)), np.zeros(n), np.zeros(n)
@@ -132,6 +129,14 @@ def test_compiled_chain_equals_pinocchio(name: str) -> None:
         np.testing.assert_allclose(out, pin.rnea(model, data, q, qd, x), rtol=0, atol=1e-9)
         chain.forward_dynamics(q, qd, x, out)
         np.testing.assert_allclose(out, pin.aba(model, data, q, qd, x), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["three_link", "puma560"])
+def test_compiled_chain_equals_pinocchio(name: str) -> None:
+    """RNEA, CRBA and forward dynamics of the compiled kernels against Pinocchio's RNEA, CRBA, ABA."""
+    model, _ = load_urdf(ROBOTS / f"{name}.urdf", None, np.linspace(0.1, 0.6, pin.buildModelFromUrdf(
+        str(ROBOTS / f"{name}.urdf")).nv))
+    _assert_chain_equals_pinocchio(model, chain_from_pinocchio(model))
 
 
 def test_compiled_chain_with_prismatic_and_unaligned_joints_equals_pinocchio(tmp_path: Path) -> None:
@@ -155,17 +160,7 @@ def test_compiled_chain_with_prismatic_and_unaligned_joints_equals_pinocchio(tmp
     model, _ = load_urdf(path, 4, np.array([0.1, 0.2, 0.3, 0.4]))
     chain = chain_from_pinocchio(model)
     assert list(chain.prismatic) == [False, True, False, True]
-    data = model.createData()
-    M, h, out = np.zeros((4, 4)), np.zeros(4), np.zeros(4)
-    for q, qd, x in _states(4):
-        chain.mass_matrix(q, M)
-        np.testing.assert_allclose(M, pin.crba(model, data, q), rtol=0, atol=1e-9)
-        chain.bias(q, qd, h)
-        np.testing.assert_allclose(h, pin.nonLinearEffects(model, data, q, qd), rtol=0, atol=1e-9)
-        chain.inverse_dynamics(q, qd, x, out)
-        np.testing.assert_allclose(out, pin.rnea(model, data, q, qd, x), rtol=0, atol=1e-9)
-        chain.forward_dynamics(q, qd, x, out)
-        np.testing.assert_allclose(out, pin.aba(model, data, q, qd, x), rtol=0, atol=1e-9)
+    _assert_chain_equals_pinocchio(model, chain)
 
 
 def test_gravity_of_the_puma_is_the_published_load() -> None:
