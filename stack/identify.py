@@ -27,6 +27,17 @@ written here):
    both directions; the mean command over the steady part is fitted (least squares) by
    u = u_0 + d_c sign(ω) + f_v ω.  With the band from (2), the Coulomb part is c_right − b_r.
 
+   The command's mean inertial share over the steady part, (M Δθ̇)_j / (K r Δt), is taken off
+   first (``_inertial_volts``): what is left of the PD's transient.
+
+**Gravity** (``carries_gravity``): on an arm whose joints carry their weight the robot model's
+g(θ)/(K r) is fed forward in every PD move and hold, each ramp starts from the voltage that held the
+joint at rest (its weight carried, the joint stuck in its friction), the band test spans ±w around
+0 V (w the larger distance of a break-away from the weight's voltage, ``_band_span``) at a speed
+the weight cannot stop inside the test (``band_speed``), the friction fit takes the feed-forward
+off the command, and the direction check compares the motion with the net voltage u − g(θ)/(K r)
+beyond ``GRAVITY_BAND_ALLOWANCE_V`` (a PD hold passes its feed-forward through the dead band).
+
 ``write_fragment`` writes a YAML fragment a config can ``extends:`` (``controller.deadzone``).
 
 **Supervision.**  Every tick of every experiment is checked (``_Bench.tick``) before the next
@@ -63,17 +74,24 @@ from stack.velocity import LeastSquaresFit
 MOTION_COUNTS = 2            # break-away: at least this many counts moved ...
 MOTION_RAD_S = 0.02          # ... and this speed (rad/s) in the ramp's direction
 MOTION_WINDOW_S = 0.02       # least-squares velocity window for the detection
+REST_S = 0.2                 # rest before each break-away ramp (tested joint at 0 V) ...
+REST_LOADED_S = 0.5          # ... or, under gravity, held by PD + feed-forward until it settles
 BAND_SPEED_RAD_S = 0.8       # joint speed during the band test
+BAND_RAMP_S = 0.1            # ramp-up of the band test's speed ...
 BAND_SETTLE_S = 0.15         # steady PD tracking before each test voltage
 BAND_SKIP_S = 0.01           # skip after switching to the test voltage (electrical lag)
 BAND_WINDOW_S = 0.06         # test voltage held this long (at most; see ``band_window``)
 BAND_MIN_WINDOW_S = 0.015    # ... and at least this long
 BAND_SPEED_CHANGE = 0.5      # the largest test voltage may change the speed by this fraction of it
+BAND_SPEED_MAX_FRACTION = 0.6   # under gravity a band test may go up to this share of the velocity limit
+BAND_LIMIT_MARGIN_DEG = 5.0  # ... and its travel ends at least this far inside the soft limit
 BAND_POINTS = 8              # test voltages per direction of motion
 MAX_RAMP_V = 5.0             # a ramp that reaches this without motion is reported as a failure
 DIRECTION_RAD_S = 0.05       # direction check: speeding up against the voltage above this speed ...
 DIRECTION_MIN_V = 0.3        # ... with at least this voltage ...
 DIRECTION_S = 0.05           # ... for this long is a motor (or encoder) wired backwards
+GRAVITY_BAND_ALLOWANCE_V = 1.0   # gravity-loaded arm: the dead band may eat this much of the net voltage
+GRAVITY_PROBE_V = 1e-3       # a joint needing more than this of gravity at a probe pose is loaded
 TIME_LIMIT_S = 3600.0        # servo time one identification may take at most
 
 Progress = Callable[[str], None] | None
@@ -98,6 +116,14 @@ class _Bench:
         # break-away detection uses a slower least-squares fit
         self.estimator = LeastSquaresFit(self.n, self.period, max(2, round(MOTION_WINDOW_S / self.period)))
         self.model = loop.robot_model                  # M(θ) for the coupling of the held joints
+        # gravity feed-forward g(θ)/(K r) (the robot model's, eq. (1)) on every PD move and hold
+        self.loaded = carries_gravity(self.model)
+        self.gravity_v = np.zeros(self.n)
+        self._zero = np.zeros(self.n)
+        self._k = self.model.actuators.joint_torque_per_volt
+        # the direction check's voltage threshold: under gravity the net voltage u − g/(K r) passes
+        # through the dead band being identified, which may eat up to GRAVITY_BAND_ALLOWANCE_V of it
+        self.direction_min_v = DIRECTION_MIN_V + (GRAVITY_BAND_ALLOWANCE_V if self.loaded else 0.0)
         self.theta = np.zeros(self.n)
         self.velocity = self.estimator.velocity        # detection estimate (slow, smooth), in place
         self.pd_velocity = self.pd_estimator.velocity  # PD estimate (the configured estimator), in place
@@ -124,10 +150,16 @@ class _Bench:
         fb = self.io.read()
         self._check(fb)
         self.theta[:] = self.decoder.reset(fb.counts)
+        self._update_gravity()
         self.estimator.reset(self.theta)
         self.pd_estimator.reset(self.theta)
         self.time = fb.time_s
         self.hold[:] = self.theta
+
+    def _update_gravity(self) -> None:
+        if self.loaded:
+            self.model.bias(self.theta, self._zero, self.gravity_v)
+            self.gravity_v /= self._k
 
     def stop(self) -> None:
         try:
@@ -168,8 +200,9 @@ class _Bench:
                 err = self.ref[j] - th
                 if abs(err) > lim[FE_MIN, j] + lim[FE_PER_SPEED, j] * abs(self.ref_vel[j]):
                     self._trip(FaultCode.FOLLOWING_ERROR, j, f"|θd − θ| = {math.degrees(abs(err)):.2f}° (identify)")
-            speed, own, u = self.velocity[j], self._own[j], self.u[j]
-            if (abs(u) > DIRECTION_MIN_V and self._speeding_against(speed, self._last_speed[j], u)
+            # the net voltage: what is left of the command beyond holding the joint's weight
+            speed, own, u = self.velocity[j], self._own[j], self.u[j] - self.gravity_v[j]
+            if (abs(u) > self.direction_min_v and self._speeding_against(speed, self._last_speed[j], u)
                     and self._speeding_against(own, self._last_own[j], u)):
                 self.against[j] += 1
                 if self.against[j] >= self._direction_ticks:
@@ -202,6 +235,7 @@ class _Bench:
         dt = fb.time_s - self.time
         self.time = fb.time_s
         self.theta[:] = self.decoder.update(fb.counts)
+        self._update_gravity()
         dt = dt if dt > 0 else self.period
         self.elapsed_s += dt
         self.estimator.update(self.theta, dt)          # updates self.velocity in place
@@ -215,7 +249,8 @@ class _Bench:
 
     def pd(self, j: int, target: float, target_vel: float) -> float:
         self.ref[j], self.ref_vel[j], self.tracking[j] = target, target_vel, True    # supervised
-        return self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
+        return (self.kp[j] * (target - self.theta[j]) + self.kv[j] * (target_vel - self.pd_velocity[j])
+                + self.gravity_v[j])
 
     def hold_others(self, joint: int) -> None:
         for k in range(self.n):
@@ -237,10 +272,13 @@ class _Bench:
             self.tick()
 
     def rest(self, joint: int, seconds: float) -> None:
-        """Hold every joint where it is for ``seconds`` (the tested joint at 0 V)."""
+        """Hold every joint where it is for ``seconds``: the tested joint at 0 V, or, on a
+        gravity-loaded arm, by PD with the gravity feed-forward (the ramp then starts from the
+        voltage that held it: its weight is carried, the joint at rest in its friction)."""
+        where = self.theta[joint]
         for _ in range(int(seconds / self.period)):
             self.hold_others(joint)
-            self.u[joint] = 0.0
+            self.u[joint] = self.pd(joint, where, 0.0) if self.loaded else 0.0
             self.tick()
 
 
@@ -253,11 +291,15 @@ def _stats(samples: list[float]) -> dict:
 
 
 def _ramp(bench: _Bench, joint: int, direction: int, rate: float) -> float:
-    """Open-loop ramp from rest until break-away; returns the voltage at detection (nan if none)."""
+    """Open-loop ramp from rest until break-away; returns the voltage at detection (nan if none).
+
+    The ramp starts from the joint's last command: 0 V after ``rest`` on a horizontal arm, the
+    voltage that held it on a gravity-loaded one; it gives up ``MAX_RAMP_V`` beyond that."""
     start = bench.theta[joint]
     min_move = MOTION_COUNTS * bench.rad_per_count[joint]
-    u = 0.0
-    while abs(u) < MAX_RAMP_V:
+    u0 = float(bench.u[joint])
+    u = u0
+    while abs(u - u0) < MAX_RAMP_V:
         u += direction * rate * bench.period
         bench.hold_others(joint)
         bench.u[joint] = u
@@ -284,17 +326,55 @@ def band_window(bench: _Bench, joint: int, u_max: float) -> float:
     joint that stops or reverses inside the window turns its friction over and breaks the hinge
     model (on a 3-joint arm the distal joints' bands came out 18 % and 51 % off)."""
     m = bench.model.mass_matrix(bench.theta)[joint, joint]
-    accel = bench.model.actuators.joint_torque_per_volt[joint] * abs(u_max) / m
+    # under gravity the joint's weight, g_j/(K r) volts, may add to the largest test voltage
+    accel = bench.model.actuators.joint_torque_per_volt[joint] * (abs(u_max) + abs(bench.gravity_v[joint])) / m
     limit = BAND_SPEED_CHANGE * BAND_SPEED_RAD_S / accel if accel > 0.0 else BAND_WINDOW_S
     return float(min(BAND_WINDOW_S, max(BAND_MIN_WINDOW_S, limit)))
 
 
+def band_speed(bench: _Bench, joint: int, direction: int, u_test: float, window_s: float,
+               target: float) -> float:
+    """The speed (rad/s) of the band tests in one direction: ``BAND_SPEED_RAD_S``, or, on a
+    gravity-loaded arm whose weight and friction brake the joint at the test voltage ``u_test`` (the
+    band's far edge: one speed for all of a direction's tests keeps the friction of eq. (3) one
+    constant per direction in the hinge fit), fast enough that it still moves at
+    ``(1 − BAND_SPEED_CHANGE/2)·BAND_SPEED_RAD_S`` at the end of the skip and the window (a test
+    that ends below ``(1 − BAND_SPEED_CHANGE)·BAND_SPEED_RAD_S`` is rejected), up to
+    ``BAND_SPEED_MAX_FRACTION`` of the joint's velocity limit and no faster than the test's travel
+    from ``target`` stays ``BAND_LIMIT_MARGIN_DEG`` inside the soft limit.  The robot model predicts the
+    deceleration a(s) = (M⁻¹)_jj K r (u − g/(K r) + d_c + (f_v + b_v/(K r)) s) (eqs. (1)-(3), dead
+    band aside), linear in the speed s, so s = (s_min + τ a(0)) / (1 − τ a'(s)) over the test's
+    duration τ.  Under a 28 rad/s² weight the distal joint of the vertical 3-link arm stopped
+    inside the band test at 0.8 rad/s and reversed."""
+    if not bench.loaded:
+        return BAND_SPEED_RAD_S
+    a = bench.model.actuators
+    k = a.joint_torque_per_volt[joint]
+    # (M⁻¹)_jj K r, not K r / M_jj: over tens of ms the PD-held joints give way, and the tested one
+    # accelerates as if they were free (the vertical arm's joint 2 lost 60 % more speed than K r / M_jj)
+    per_volt = bench.model.inverse_inertia(bench.theta)[joint, joint]
+    brake_v = -direction * (u_test - bench.gravity_v[joint]) + a.coulomb_V[joint]   # volts braking the motion
+    per_speed = per_volt * (a.back_emf_V_s_per_rad[joint] + a.viscous_Nms_per_rad[joint] / k)
+    tau = BAND_SKIP_S + window_s
+    s_min = (1.0 - 0.5 * BAND_SPEED_CHANGE) * BAND_SPEED_RAD_S   # the target, with a margin over the rejection
+    room = (bench.limits[POS_HI, joint] - target if direction > 0 else target - bench.limits[POS_LO, joint]) \
+        - math.radians(BAND_LIMIT_MARGIN_DEG)
+    travel_s = 0.5 * BAND_RAMP_S + BAND_SETTLE_S + tau           # at the test's speed, ramp-up included
+    cap = max(BAND_SPEED_RAD_S, min(BAND_SPEED_MAX_FRACTION * bench.limits[VEL_MAX, joint], room / travel_s))
+    if tau * per_speed >= 1.0:
+        return cap
+    need = (s_min + tau * per_volt * brake_v) / (1.0 - tau * per_speed)
+    return float(min(max(BAND_SPEED_RAD_S, need), cap))
+
+
 def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: float,
-               window_s: float = BAND_WINDOW_S) -> float:
-    """Accelerate to a steady speed, hold ``u_test`` for ``window_s``; returns the acceleration."""
-    speed = direction * BAND_SPEED_RAD_S
+               window_s: float = BAND_WINDOW_S, speed: float = BAND_SPEED_RAD_S) -> float:
+    """Accelerate to ``speed``, hold ``u_test`` for ``window_s``; returns the acceleration (nan
+    when the joint stopped or reversed inside the window, or, on a loaded arm, ended slower than
+    ``(1 − BAND_SPEED_CHANGE)·BAND_SPEED_RAD_S``: its friction turning over breaks the hinge model)."""
+    speed = direction * speed
     p = bench.period
-    ramp_up = int(0.1 / p)
+    ramp_up = int(BAND_RAMP_S / p)
     start = bench.theta[joint]
     ref, vref = start, 0.0
     for k in range(ramp_up + int(BAND_SETTLE_S / p)):
@@ -322,10 +402,32 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
             if other != joint:
                 acc_other, _ = _acceleration(t, q[:, other])
                 acc += coupling[other] * acc_other
+    # under gravity the joint's weight adds −g_j(θ)/M_jj (eq. (1)); every test of a direction passes
+    # the same pose at the same speed, so the hinge fit's constant per direction takes it up
     bench.move(joint, home, settle_s=0.2)
     if direction * vel <= 0.0:       # stopped or reversed inside the window: not a valid point
         return math.nan
+    if bench.loaded:
+        raw, _ = _acceleration(t, q[:, joint])
+        slowest = direction * vel - abs(raw) * 0.5 * (t[-1] - t[0])    # the window's slower end
+        if slowest < (1.0 - BAND_SPEED_CHANGE) * BAND_SPEED_RAD_S:
+            return math.nan
     return acc
+
+
+def _band_span(bench: _Bench, right: float, left: float, hold: float, joint: int) -> tuple[float, float]:
+    """Where the band test looks for the band: (right_max, left_min) volts.
+
+    On a horizontal arm the break-away voltages themselves (band edge + friction, each side).  Under
+    gravity a ramp breaks away where the amplifier's output carries the weight ± friction, which
+    may leave the band on one side only; the larger distance w of a break-away from the weight's
+    voltage g_j/(K r) bounds a band edge plus friction, and the test spans ±w."""
+    right = right if math.isfinite(right) else hold + MAX_RAMP_V
+    left = left if math.isfinite(left) else hold - MAX_RAMP_V
+    if not bench.loaded:
+        return right, left
+    w = max(abs(right - bench.gravity_v[joint]), abs(left - bench.gravity_v[joint]))
+    return w, -w
 
 
 def _hinge_fit(u: np.ndarray, s: np.ndarray, a: np.ndarray, right_max: float,
@@ -358,16 +460,11 @@ def _hinge_fit(u: np.ndarray, s: np.ndarray, a: np.ndarray, right_max: float,
     return best[1], best[2]
 
 
-def _refuse_gravity(robot: dict) -> None:
-    """Refuse a gravity-loaded arm (exit 2): the experiments assume joints that rest at 0 V.
-
-    Under gravity the held voltage of a joint passes through the very dead band being identified,
-    so the band cannot be told from the load, and a joint drifting under its own weight looks like
-    a motor wired backwards.  The robot model's g(q)/(K r) is evaluated at the zero pose and with
-    each joint at ±45°; any joint needing more than 1 mV there is refused."""
-    from stack.robot import robot_model_from_config
-
-    model = robot_model_from_config(robot)
+def carries_gravity(model: object) -> bool:
+    """Whether gravity loads any joint of ``model``: its g(q)/(K r) exceeds ``GRAVITY_PROBE_V`` at
+    the zero pose or with any one joint at ±45°.  A loaded arm gets the gravity feed-forward in
+    every PD move and hold, ramps from the voltage that held it, and the direction check's
+    allowance for the dead band (``_Bench``)."""
     n = model.joints
     k = model.actuators.joint_torque_per_volt
     poses = [np.zeros(n)]
@@ -376,16 +473,7 @@ def _refuse_gravity(robot: dict) -> None:
             q = np.zeros(n)
             q[j] = math.radians(angle)
             poses.append(q)
-    for q in poses:
-        volts = model.gravity(q) / k
-        j = int(np.argmax(np.abs(volts)))
-        if abs(volts[j]) > 1e-3:
-            pose = ", ".join(f"{math.degrees(a):g}" for a in q)
-            raise ConfigError(
-                f"joint {j + 1} carries {volts[j]:+.2f} V of gravity at ({pose})°: identify needs joints "
-                "that rest at 0 V (a horizontal arm such as the AdeptOne XL); on a gravity-loaded arm the "
-                "held voltage passes through the dead band being identified. Not supported yet: identify "
-                "on the bench with the link unloaded, or write controller.deadzone by hand", "robot.model")
+    return any(float(np.max(np.abs(model.gravity(q) / k))) > GRAVITY_PROBE_V for q in poses)
 
 
 def _check_args(cfg: dict, io: ServoIO, positions_deg: list, repeats: int, ramp: float) -> None:
@@ -396,7 +484,6 @@ def _check_args(cfg: dict, io: ServoIO, positions_deg: list, repeats: int, ramp:
         raise ConfigError(f"expected a positive ramp rate, got {ramp}", "--ramp")
     if repeats < 1:
         raise ConfigError(f"expected at least 1 repeat, got {repeats}", "--repeats")
-    _refuse_gravity(cfg["robot"])
     limits = cfg["robot"]["kinematics"]["joint_limits_deg"]
     for p in positions_deg:
         for j, (lo, hi) in enumerate(limits):
@@ -422,42 +509,51 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
         bench.start()
         home = bench.theta.copy()
         windows = [BAND_WINDOW_S] * bench.n
+        top_speeds = [BAND_SPEED_RAD_S] * bench.n
         for j in range(bench.n):
             ba = {1: [], -1: []}
+            holds: list[float] = []          # the voltage each ramp started from
             band = {"right": [], "left": []}
             for pos in positions:
                 target = math.radians(pos)
                 for rep in range(repeats):
                     bench.move(j, target)
                     for direction in (1, -1):
-                        bench.rest(j, 0.2)
+                        bench.rest(j, REST_S if not bench.loaded else REST_LOADED_S)
+                        holds.append(float(bench.u[j]))
                         ba[direction].append(_ramp(bench, j, direction, ramp_V_per_s))
                         bench.rest(j, 0.1)
                         bench.move(j, target)
                     say(f"joint {j + 1} at {pos:g}° run {rep + 1}: break-away "
                         f"{ba[1][-1]:+.3f} V / {ba[-1][-1]:+.3f} V")
                     if band_test:
-                        right_max = ba[1][-1] if math.isfinite(ba[1][-1]) else MAX_RAMP_V
-                        left_min = ba[-1][-1] if math.isfinite(ba[-1][-1]) else -MAX_RAMP_V
+                        right_max, left_min = _band_span(bench, ba[1][-1], ba[-1][-1], holds[-1], j)
                         tests = np.linspace(left_min - 0.6 * abs(left_min) - 0.3,
                                             right_max + 0.6 * right_max + 0.3, BAND_POINTS)
                         us, ss, acc = [], [], []
                         window = band_window(bench, j, float(np.abs(tests).max()))
                         windows[j] = window
+                        speeds = {d: band_speed(bench, j, d, -d * right_max, window, target) for d in (1, -1)}
+                        top_speeds[j] = max(top_speeds[j], *speeds.values())
                         for u_t in tests:
                             for direction in (1, -1):
                                 us.append(u_t)
                                 ss.append(direction)
-                                acc.append(_band_test(bench, j, direction, float(u_t), target, window))
+                                acc.append(_band_test(bench, j, direction, float(u_t), target, window,
+                                                      speeds[direction]))
                         a = np.asarray(acc)
                         ok = np.isfinite(a)
-                        br, bl = _hinge_fit(np.asarray(us)[ok], np.asarray(ss)[ok], a[ok],
-                                            right_max, left_min)
+                        u_ok, s_ok = np.asarray(us)[ok], np.asarray(ss)[ok]
+                        if bench.loaded:
+                            br, bl = _hinge_fit(u_ok, s_ok, a[ok], float(tests.max()), float(tests.min()))
+                        else:
+                            br, bl = _hinge_fit(u_ok, s_ok, a[ok], right_max, left_min)
                         band["right"].append(br)
                         band["left"].append(bl)
                         say(f"joint {j + 1} at {pos:g}° run {rep + 1}: dead band {bl:+.3f} .. {br:+.3f} V")
             joints.append({
                 "breakaway_right_V": _stats(ba[1]), "breakaway_left_V": _stats(ba[-1]),
+                **({"hold_V": _stats(holds)} if bench.loaded else {}),
                 **({"band_right_V": _stats(band["right"]), "band_left_V": _stats(band["left"])}
                    if band_test else {}),
             })
@@ -470,9 +566,10 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
         "ramp_V_per_s": float(ramp_V_per_s),
         "positions_deg": positions,
         "repeats": int(repeats),
+        "gravity_feed_forward": bench.loaded,
         "detection": {"counts": MOTION_COUNTS, "velocity_rad_s": MOTION_RAD_S,
                       "window_s": MOTION_WINDOW_S},
-        "band_test": {"enabled": band_test, "speed_rad_s": BAND_SPEED_RAD_S,
+        "band_test": {"enabled": band_test, "speed_rad_s": top_speeds,
                       "window_s": windows, "points_per_direction": BAND_POINTS},
         "joints": joints,
         "deadzone": {"right_V": [max(0.0, jr[key_r]["mean"]) for jr in joints],
@@ -490,6 +587,7 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
     say = progress or (lambda message: None)
     bench = _Bench(cfg, io)
     half = 0.5 * math.radians(distance_deg)
+    w_first = np.zeros(bench.n)
     joints: list[dict] = []
     try:
         bench.start()
@@ -505,20 +603,23 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
                         duration = 2.0 * half / speed
                         steps = int(duration / bench.period)
                         ref = start
-                        u_sum, w_sum, count = 0.0, 0.0, 0
+                        u_sum, w_sum, count, t_first = 0.0, 0.0, 0, 0.0
                         for k in range(steps):
                             vref = direction * speed
                             ref += vref * bench.period
                             bench.hold_others(j)
                             bench.u[j] = bench.pd(j, ref, vref)
+                            weight = float(bench.gravity_v[j])    # the feed-forward in this command
                             bench.tick()                          # clips u to the limits, writes
-                            u_applied = float(bench.u[j])
+                            u_applied = float(bench.u[j]) - weight   # what moves the joint, its weight off
                             if k >= steps // 3:       # the steady part: the last two thirds
+                                if count == 0:
+                                    w_first[:], t_first = bench.velocity, bench.time
                                 u_sum += u_applied
                                 w_sum += bench.velocity[j]
                                 count += 1
                         omegas.append(w_sum / count)
-                        volts.append(u_sum / count)
+                        volts.append(u_sum / count - _inertial_volts(bench, j, w_first, t_first))
                     say(f"joint {j + 1} at {pos:g}°: ±{speed:g} rad/s -> "
                         f"{volts[-2]:+.3f} V / {volts[-1]:+.3f} V")
             w = np.asarray(omegas)
@@ -534,6 +635,18 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
         bench.stop()
     return {"experiment": "friction", "speeds_rad_s": speeds, "positions_deg": positions,
             "distance_deg": float(distance_deg), "joints": joints}
+
+
+def _inertial_volts(bench: _Bench, joint: int, w_first: np.ndarray, t_first: float) -> float:
+    """The mean inertial share of a steady-velocity test's command, (M Δθ̇)_j / (K r Δt) volts (eq. (1)
+    averaged over the steady part, M at its end): what is left of the PD's transient.  The heavy
+    joint 1 of the vertical 3-link arm still slowed from its overshoot at 1 rad/s, which took 0.2 V
+    off the mean command, 60 % of its Coulomb friction."""
+    span = bench.time - t_first
+    if span <= 0.0:
+        return 0.0
+    m = bench.model.mass_matrix(bench.theta)
+    return float(m[joint] @ (bench.velocity - w_first)) / (bench.model.actuators.joint_torque_per_volt[joint] * span)
 
 
 def write_fragment(result: dict, path: str | Path, *, source: str = "") -> Path:

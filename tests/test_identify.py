@@ -159,19 +159,69 @@ def test_identify_stops_on_a_following_error(cfg: dict) -> None:
     assert not io.enabled and np.all(io.applied_volts == 0.0)
 
 
-@pytest.mark.parametrize("config, joint", [("configs/three_link.yaml", 1), ("configs/puma560.yaml", 2)])
-@pytest.mark.parametrize("what", ["deadzone", "friction"])
-def test_a_gravity_loaded_arm_is_refused_before_anything_moves(config, joint, what, capsys) -> None:
-    """Under gravity a held joint's voltage passes through the band being identified and a joint
-    sagging under its own weight looked like a motor wired backwards (exit 1, "the sign looks wrong"):
-    identify now refuses such an arm before its first command, exit 2 naming robot.model."""
-    pytest.importorskip("pinocchio")                 # the URDF arms (the urdf extra)
-    from stack import cli
+_VERTICAL_BAND = {"right_V": [0.5, 0.4, 0.3], "left_V": [-0.6, -0.35, -0.3]}
 
-    status = cli.main(["identify", what, config])
-    err = capsys.readouterr().err
-    assert status == 2 and f"robot.model: joint {joint} carries" in err and "V of gravity" in err, err
-    assert err.count("\n") == 1 and "Traceback" not in err
+
+_WIDE_BAND = {"right_V": [1.2, 1.0, 0.8], "left_V": [-1.2, -1.0, -0.8]}
+
+
+def _vertical_three_link(band: dict = _VERTICAL_BAND) -> dict:
+    """The shipped 3-link arm (vertical: gravity loads every joint, 3.7 / 1.7 / 0.5 V at q = 0)
+    with a dead band per joint."""
+    pytest.importorskip("pinocchio")                 # the URDF arms (the urdf extra)
+    return load_config("configs/three_link.yaml", [f"robot.deadband.{k}={v}" for k, v in band.items()])
+
+
+@pytest.mark.parametrize("band", [_VERTICAL_BAND, _WIDE_BAND], ids=["band", "wide-band"])
+def test_identify_finds_the_band_of_a_gravity_loaded_arm(band: dict) -> None:
+    """Identification under gravity: the weight's g(θ)/(K r) fed forward in every PD move and hold,
+    ramps from the voltage that held the joint, band tests fast enough not to stop under the weight
+    (``band_speed``), the hinge fit's constant per direction taking up the weight.  Before,
+    identify refused this arm (exit 2).  Measured at q = 0 (the links horizontal, the heaviest load): right
+    0.474 / 0.392 / 0.319 V, left -0.627 / -0.388 / -0.283 V (at most 11 % off, joint 2's left edge).
+    The wide band (0.8-1.2 V, wider than friction + the direction check's 0.3 V): 1.098 / 0.961 /
+    0.802 and -1.194 / -0.969 / -0.786 V; without ``GRAVITY_BAND_ALLOWANCE_V`` joint 2, held by PD
+    through its band, stopped with "the sign looks wrong" (-0.69 V net, 0.13 rad/s the other way)."""
+    cfg = _vertical_three_link(band)
+    result = identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[0.0], repeats=1)
+    assert result["gravity_feed_forward"] is True
+    for key, true in band.items():
+        assert result["deadzone"][key] == pytest.approx(true, rel=0.15), key
+    for joint in result["joints"]:                  # each ramp started from the voltage that held the joint
+        assert joint["hold_V"]["mean"] < 0.0         # the weight pulls every joint the same way at q = 0
+
+
+def test_identify_friction_of_a_gravity_loaded_arm_takes_the_weight_off() -> None:
+    """Steady-velocity tests under gravity fit the command minus the feed-forward g(θ)/(K r) and minus
+    the mean inertial share (M Δθ̇)_j / (K r Δt) of the PD's transient.  At q = 0 the total command is
+    negative in both directions, so the offset is the band's left edge.  Measured: offset
+    -0.600 / -0.350 / -0.300 V, Coulomb 0.198 / 0.199 / 0.200 V, viscous 0.358 / 0.244 / 0.134 V·s/rad
+    (true 0.350 / 0.242 / 0.133); without the inertial share joint 1 gave Coulomb 0.319, viscous 0.054."""
+    cfg = _vertical_three_link()
+    act = cfg["robot"]["actuator"]
+    result = identify_friction(cfg, SimServoIO(cfg["robot"]), speeds_rad_s=[0.3, 0.6, 1.0])
+    for j, joint in enumerate(result["joints"]):
+        assert joint["offset_V"] == pytest.approx(_VERTICAL_BAND["left_V"][j], rel=0.05)
+        assert joint["coulomb_V"] == pytest.approx(act["coulomb_V"][j], rel=0.05)
+        kr = act["torque_per_volt_Nm_per_V"][j] * act["gear_ratio"][j]          # joint torque per volt
+        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / kr
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.05)
+
+
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_a_motor_wired_backwards_on_a_gravity_loaded_arm_stops_identify_at_once(joint: int) -> None:
+    """With the weight fed forward, a reversed motor is still caught: measured 60, 58 and 65 ms after
+    the start (joint 1 by the direction check, the lighter joints 2 and 3 at the velocity limit first),
+    then 0 V and the servo disabled."""
+    cfg = _vertical_three_link()
+    sim = SimServoIO(cfg["robot"])
+    io = FaultInjectingServoIO(sim, FaultPlan.single("reverse", 0, joint=joint))
+    with pytest.raises(FaultStop) as info:
+        identify_deadzone(cfg, io, positions_deg=[0.0], repeats=1)
+    fault = info.value.fault
+    assert fault.joint == joint and fault.code in (FaultCode.ENCODER, FaultCode.VELOCITY_LIMIT), fault
+    assert io.safe_tick * cfg["robot"]["period_s"] <= 0.1
+    assert not sim.enabled and np.all(sim.applied_volts == 0.0)
 
 
 def test_identify_finds_the_band_of_a_horizontal_three_joint_urdf_arm(tmp_path) -> None:
