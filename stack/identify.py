@@ -593,7 +593,7 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
         bench.start()
         home = bench.theta.copy()
         for j in range(bench.n):
-            omegas, volts = [], []
+            omegas, volts, positive = [], [], []
             for pos in positions:
                 centre = math.radians(pos)
                 for speed in speeds:
@@ -603,7 +603,7 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
                         duration = 2.0 * half / speed
                         steps = int(duration / bench.period)
                         ref = start
-                        u_sum, w_sum, count, t_first = 0.0, 0.0, 0, 0.0
+                        u_sum, w_sum, count, t_first, above = 0.0, 0.0, 0, 0.0, 0
                         for k in range(steps):
                             vref = direction * speed
                             ref += vref * bench.period
@@ -617,24 +617,44 @@ def identify_friction(cfg: dict, io: ServoIO, *, speeds_rad_s: list | None = Non
                                     w_first[:], t_first = bench.velocity, bench.time
                                 u_sum += u_applied
                                 w_sum += bench.velocity[j]
+                                above += bench.u[j] > 0.0
                                 count += 1
                         omegas.append(w_sum / count)
+                        positive.append(above / count)
                         volts.append(u_sum / count - _inertial_volts(bench, j, w_first, t_first))
                     say(f"joint {j + 1} at {pos:g}°: ±{speed:g} rad/s -> "
                         f"{volts[-2]:+.3f} V / {volts[-1]:+.3f} V")
-            w = np.asarray(omegas)
-            x = np.column_stack([np.ones_like(w), np.sign(w), w])
-            (u0, dc, fv), *_ = np.linalg.lstsq(x, np.asarray(volts), rcond=None)
-            resid = np.asarray(volts) - x @ np.array([u0, dc, fv])
-            joints.append({"offset_V": float(u0), "coulomb_V": float(dc), "viscous_V_s_per_rad": float(fv),
-                           "intercept_right_V": float(u0 + dc), "intercept_left_V": float(u0 - dc),
-                           "rms_residual_V": float(np.sqrt(np.mean(resid ** 2))),
-                           "velocity_rad_s": [float(v) for v in omegas], "voltage_V": [float(v) for v in volts]})
+            joints.append(_friction_fit(np.asarray(omegas), np.asarray(volts), np.asarray(positive)))
             bench.move(j, home[j])
     finally:
         bench.stop()
     return {"experiment": "friction", "speeds_rad_s": speeds, "positions_deg": positions,
             "distance_deg": float(distance_deg), "joints": joints}
+
+
+def _friction_fit(w: np.ndarray, u: np.ndarray, positive: np.ndarray) -> dict:
+    """Least squares u = u_0 + d_c sign(ω) + f_v ω (+ δ p) over the steady-velocity tests.
+
+    The dead band shifts a command by its edge on the side of the command's sign, b_r or b_l.  On a
+    horizontal arm that is the sign of the motion, and the shift sits in u_0 and d_c (intercepts
+    b_r + d_c and b_l − d_c).  Under gravity the total command may change sign between the speeds
+    of one direction; then the share p of each test's samples with a positive command is a regressor
+    and δ = b_r − b_l the band's width (``band_width_V``), u_0 the shift of a negative command (b_l).
+    On the PUMA 560's joint 2 the fit without it left 0.19 V rms and Coulomb 0.21 V (true 0.43)."""
+    columns = [np.ones_like(w), np.sign(w), w]
+    varies = any(np.ptp(positive[np.sign(w) == d]) > 0.05 for d in (1.0, -1.0) if np.any(np.sign(w) == d))
+    if varies:
+        columns.append(positive)
+    x = np.column_stack(columns)
+    coef, *_ = np.linalg.lstsq(x, u, rcond=None)
+    u0, dc, fv = (float(c) for c in coef[:3])
+    resid = u - x @ coef
+    return {"offset_V": u0, "coulomb_V": dc, "viscous_V_s_per_rad": fv,
+            "intercept_right_V": u0 + dc, "intercept_left_V": u0 - dc,
+            **({"band_width_V": float(coef[3])} if varies else {}),
+            "rms_residual_V": float(np.sqrt(np.mean(resid ** 2))),
+            "velocity_rad_s": [float(v) for v in w], "voltage_V": [float(v) for v in u],
+            "positive_command_share": [float(v) for v in positive]}
 
 
 def _inertial_volts(bench: _Bench, joint: int, w_first: np.ndarray, t_first: float) -> float:

@@ -246,3 +246,51 @@ def test_identify_finds_the_band_of_a_horizontal_three_joint_urdf_arm(tmp_path) 
     result = identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[0.0], repeats=1)
     for key, true in band.items():
         assert result["deadzone"][key] == pytest.approx(true, rel=0.15), key
+
+
+def _synthetic_friction(weight_v: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steady-velocity commands (weight off) of a joint with band 0.4 / -0.35 V, Coulomb 0.43 V and
+    f_v 1.39 V·s/rad under ``weight_v`` of feed-forward, and each test's share of positive commands."""
+    w = np.array([s * d for s in (0.3, 0.6, 1.0) for d in (1.0, -1.0)])
+    net = 0.43 * np.sign(w) + 1.39 * w
+    total = weight_v + net                    # the amplifier's output the joint needs (volts)
+    shift = np.where(total > 0, 0.4, -0.35)   # its input lies beyond the band edge on that side
+    return w, net + shift, (total > 0).astype(float)
+
+
+def test_friction_fit_takes_the_band_width_when_the_command_changes_sign() -> None:
+    """Under 1.5 V of weight the total command is negative at the slow speeds and positive at 1 rad/s
+    of the same direction: the band's shift follows the command's sign, not the motion's, and the fit
+    takes it as b_r − b_l.  On a horizontal arm the command has the motion's sign and the fit keeps
+    its intercepts b_r + d_c and b_l − d_c (no band_width_V)."""
+    from stack.identify import _friction_fit
+
+    fit = _friction_fit(*_synthetic_friction(-1.5))
+    assert fit["band_width_V"] == pytest.approx(0.75, abs=1e-9)
+    assert fit["offset_V"] == pytest.approx(-0.35, abs=1e-9) and fit["coulomb_V"] == pytest.approx(0.43, abs=1e-9)
+    assert fit["viscous_V_s_per_rad"] == pytest.approx(1.39, abs=1e-9) and fit["rms_residual_V"] < 1e-9
+    flat = _friction_fit(*_synthetic_friction(0.0))
+    assert "band_width_V" not in flat
+    assert flat["intercept_right_V"] == pytest.approx(0.4 + 0.43) and flat["intercept_left_V"] == pytest.approx(-0.35 - 0.43)
+
+
+def test_identify_friction_on_the_six_axis_arm() -> None:
+    """The PUMA 560 (6 joints, gravity on joints 2 and 3) with a dead band per joint.  Joint 2 carries
+    1.5 V of weight at q = 0, so its command changes sign between 0.6 and 1 rad/s of one direction.
+    Measured: joint 2 offset -0.350 (b_l), Coulomb 0.431 V (true 0.43), band width 0.747 V (0.75),
+    viscous 1.382 V·s/rad (1.386); every joint's viscous within 2 %.  Without the band-width
+    regressor joint 2 gave Coulomb 0.213 V and 0.19 V rms."""
+    pytest.importorskip("pinocchio")
+    band = {"right_V": [0.5, 0.4, 0.3, 0.3, 0.25, 0.2], "left_V": [-0.6, -0.35, -0.3, -0.25, -0.25, -0.2]}
+    cfg = load_config("configs/puma560.yaml", [f"robot.deadband.{k}={v}" for k, v in band.items()])
+    act = cfg["robot"]["actuator"]
+    result = identify_friction(cfg, SimServoIO(cfg["robot"]), speeds_rad_s=[0.3, 0.6, 1.0])
+    joint2 = result["joints"][1]
+    assert joint2["offset_V"] == pytest.approx(-0.35, rel=0.05)
+    assert joint2["coulomb_V"] == pytest.approx(act["coulomb_V"][1], rel=0.05)
+    assert joint2["band_width_V"] == pytest.approx(0.75, rel=0.05)
+    for j, joint in enumerate(result["joints"]):
+        kr = act["torque_per_volt_Nm_per_V"][j] * act["gear_ratio"][j]
+        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / kr
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.05), j
+        assert joint["rms_residual_V"] < 0.01, j
