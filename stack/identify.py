@@ -10,7 +10,8 @@ written here):
    break-away voltage at the amplifier input, dead-band edge + (Coulomb + stiction)/slope.  The
    joint counts as moving when, in the same direction as the ramp, it has moved at least
    ``MOTION_COUNTS`` counts from where it started AND its velocity (slope of a least-squares line
-   over the last ``MOTION_WINDOW_S``) exceeds ``MOTION_RAD_S``: 0.02 rad/s (1.1 °/s) is about ten
+   over the last ``MOTION_WINDOW_S``) exceeds ``MOTION_RAD_S`` (or ``MOTION_QUANTUM_FACTOR`` counts
+   per window on a coarse encoder, where one count stepping reads as speed): 0.02 rad/s (1.1 °/s) is about ten
    times the creep speed a smoothed friction model (or a real drive's micro-slip) allows under the
    break-away force, and 2 counts excludes a single quantization step.  The detection comes late by
    about sqrt(2·MOTION_RAD_S·r·L̄) volts (L̄ = inertia/torque constant, r the ramp rate), which is
@@ -74,6 +75,7 @@ from stack.velocity import LeastSquaresFit
 MOTION_COUNTS = 2            # break-away: at least this many counts moved ...
 MOTION_RAD_S = 0.02          # ... and this speed (rad/s) in the ramp's direction
 MOTION_WINDOW_S = 0.02       # least-squares velocity window for the detection
+MOTION_QUANTUM_FACTOR = 2.0  # the speed threshold is at least this many counts per window
 REST_S = 0.2                 # rest before each break-away ramp (tested joint at 0 V) ...
 REST_LOADED_S = 0.5          # ... or, under gravity, held by PD + feed-forward until it settles
 BAND_SPEED_RAD_S = 0.8       # joint speed during the band test
@@ -85,6 +87,7 @@ BAND_MIN_WINDOW_S = 0.015    # ... and at least this long
 BAND_SPEED_CHANGE = 0.5      # the largest test voltage may change the speed by this fraction of it
 BAND_SPEED_MAX_FRACTION = 0.6   # under gravity a band test may go up to this share of the velocity limit
 BAND_LIMIT_MARGIN_DEG = 5.0  # ... and its travel ends at least this far inside the soft limit
+BAND_RESOLUTION_WARN_V = 0.05   # warn when one band-test point resolves the voltage no better than this
 BAND_POINTS = 8              # test voltages per direction of motion
 MAX_RAMP_V = 5.0             # a ramp that reaches this without motion is reported as a failure
 DIRECTION_RAD_S = 0.05       # direction check: speeding up against the voltage above this speed ...
@@ -115,6 +118,9 @@ class _Bench:
         self.limit = loop.safety.volt_limit
         # break-away detection uses a slower least-squares fit
         self.estimator = LeastSquaresFit(self.n, self.period, max(2, round(MOTION_WINDOW_S / self.period)))
+        # ... and a speed threshold above what one count stepping inside its window reads as: on a
+        # coarse encoder (2^14 counts/rev) a joint creeping under gravity by a count looked like motion
+        self.motion_rad_s = np.maximum(MOTION_RAD_S, MOTION_QUANTUM_FACTOR * self.rad_per_count / MOTION_WINDOW_S)
         self.model = loop.robot_model                  # M(θ) for the coupling of the held joints
         # gravity feed-forward g(θ)/(K r) (the robot model's, eq. (1)) on every PD move and hold
         self.loaded = carries_gravity(self.model)
@@ -273,12 +279,25 @@ class _Bench:
 
     def rest(self, joint: int, seconds: float) -> None:
         """Hold every joint where it is for ``seconds``: the tested joint at 0 V, or, on a
-        gravity-loaded arm, by PD with the gravity feed-forward (the ramp then starts from the
-        voltage that held it: its weight is carried, the joint at rest in its friction)."""
+        gravity-loaded arm, by PD with the gravity feed-forward and then, for ``REST_S``, open loop
+        at the PD's mean command over the second half of its hold (the ramp starts from there: the
+        weight carried, the joint at rest in its friction).  A PD hold on a coarse encoder hunts by
+        a count: a joint still creeping when its ramp began looked wired backwards."""
         where = self.theta[joint]
-        for _ in range(int(seconds / self.period)):
+        ticks = int(seconds / self.period)
+        held = 0.0
+        for k in range(ticks):
             self.hold_others(joint)
             self.u[joint] = self.pd(joint, where, 0.0) if self.loaded else 0.0
+            self.tick()
+            if 2 * k >= ticks:
+                held += self.u[joint]
+        if not self.loaded:
+            return
+        held /= ticks - (ticks + 1) // 2
+        for _ in range(int(REST_S / self.period)):
+            self.hold_others(joint)
+            self.u[joint] = held
             self.tick()
 
 
@@ -305,9 +324,9 @@ def _ramp(bench: _Bench, joint: int, direction: int, rate: float) -> float:
         bench.u[joint] = u
         bench.tick()
         moved = direction * (bench.theta[joint] - start)
-        if moved >= min_move and direction * bench.velocity[joint] >= MOTION_RAD_S:
+        if moved >= min_move and direction * bench.velocity[joint] >= bench.motion_rad_s[joint]:
             return u
-        if moved <= -min_move and direction * bench.velocity[joint] <= -MOTION_RAD_S:
+        if moved <= -min_move and direction * bench.velocity[joint] <= -bench.motion_rad_s[joint]:
             bench.wrong_sign(joint, f"its first motion under a {u:+.2f} V ramp went the other way")
     return math.nan
 
@@ -415,6 +434,19 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
     return acc
 
 
+def band_resolution(bench: _Bench, joint: int, window_s: float) -> float:
+    """The voltage one band-test point resolves on this encoder: the standard deviation of a
+    quadratic fit's acceleration over N samples spanning T under the encoder's quantization
+    (σ = q/√12: σ_a = 2σ·√(180/N)/T², least squares on evenly spaced samples), over the joint's
+    K r / M_jj.  A 2^14 counts/rev joint encoder on the vertical 3-link arm gives 0.2 V, and its
+    bands came out 39-133 % off; the shipped 2^18 counts/rev give 0.013 V."""
+    samples = max(3, int(window_s / bench.period))
+    sigma = bench.rad_per_count[joint] / math.sqrt(12.0)
+    accel = 2.0 * sigma * math.sqrt(180.0 / samples) / window_s ** 2
+    per_volt = bench.model.actuators.joint_torque_per_volt[joint] / bench.model.mass_matrix(bench.theta)[joint, joint]
+    return float(accel / per_volt)
+
+
 def _band_span(bench: _Bench, right: float, left: float, hold: float, joint: int) -> tuple[float, float]:
     """Where the band test looks for the band: (right_max, left_min) volts.
 
@@ -510,6 +542,7 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
         home = bench.theta.copy()
         windows = [BAND_WINDOW_S] * bench.n
         top_speeds = [BAND_SPEED_RAD_S] * bench.n
+        resolution = [0.0] * bench.n
         for j in range(bench.n):
             ba = {1: [], -1: []}
             holds: list[float] = []          # the voltage each ramp started from
@@ -533,6 +566,11 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
                         us, ss, acc = [], [], []
                         window = band_window(bench, j, float(np.abs(tests).max()))
                         windows[j] = window
+                        resolution[j] = band_resolution(bench, j, window)
+                        if resolution[j] > BAND_RESOLUTION_WARN_V:
+                            say(f"warning: joint {j + 1}'s band test resolves only ±{resolution[j]:.2f} V per "
+                                f"point (encoder quantization over its {window * 1e3:.0f} ms window): the band "
+                                "found may be off by as much; a finer encoder (or the motor's) resolves it")
                         speeds = {d: band_speed(bench, j, d, -d * right_max, window, target) for d in (1, -1)}
                         top_speeds[j] = max(top_speeds[j], *speeds.values())
                         for u_t in tests:
@@ -567,9 +605,9 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
         "positions_deg": positions,
         "repeats": int(repeats),
         "gravity_feed_forward": bench.loaded,
-        "detection": {"counts": MOTION_COUNTS, "velocity_rad_s": MOTION_RAD_S,
+        "detection": {"counts": MOTION_COUNTS, "velocity_rad_s": [float(v) for v in bench.motion_rad_s],
                       "window_s": MOTION_WINDOW_S},
-        "band_test": {"enabled": band_test, "speed_rad_s": top_speeds,
+        "band_test": {"enabled": band_test, "speed_rad_s": top_speeds, "resolution_V": resolution,
                       "window_s": windows, "points_per_direction": BAND_POINTS},
         "joints": joints,
         "deadzone": {"right_V": [max(0.0, jr[key_r]["mean"]) for jr in joints],

@@ -42,6 +42,12 @@ def test_break_away_is_dead_band_plus_coulomb(cfg: dict, deadzone_result: dict) 
         assert len(joint["band_right_V"]["samples"]) == 2      # one per position
 
 
+def _true_viscous(act: dict, j: int) -> float:
+    """The friction fit's f_v of joint j: back-EMF (volts) + viscous torque / (K r), V·s/rad."""
+    return act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / (
+        act["torque_per_volt_Nm_per_V"][j] * act["gear_ratio"][j])
+
+
 def test_friction_fit_gives_the_intercepts_and_viscous_slope(cfg: dict) -> None:
     io = SimServoIO(cfg["robot"])
     result = identify_friction(cfg, io, speeds_rad_s=[0.3, 0.6, 1.0])
@@ -49,9 +55,7 @@ def test_friction_fit_gives_the_intercepts_and_viscous_slope(cfg: dict) -> None:
     for j, joint in enumerate(result["joints"]):
         assert joint["intercept_right_V"] == pytest.approx(band["right_V"][j] + act["coulomb_V"][j], rel=0.05)
         assert joint["intercept_left_V"] == pytest.approx(band["left_V"][j] - act["coulomb_V"][j], rel=0.05)
-        # back-EMF (volts) + viscous torque / K
-        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / act["torque_per_volt_Nm_per_V"][j]
-        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.15)
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(_true_viscous(act, j), rel=0.15)
 
 
 def test_fragment_is_extendable_and_sets_the_compensation(tmp_path, deadzone_result: dict) -> None:
@@ -178,9 +182,9 @@ def test_identify_finds_the_band_of_a_gravity_loaded_arm(band: dict) -> None:
     ramps from the voltage that held the joint, band tests fast enough not to stop under the weight
     (``band_speed``), the hinge fit's constant per direction taking up the weight.  Before,
     identify refused this arm (exit 2).  Measured at q = 0 (the links horizontal, the heaviest load): right
-    0.474 / 0.392 / 0.319 V, left -0.627 / -0.388 / -0.283 V (at most 11 % off, joint 2's left edge).
-    The wide band (0.8-1.2 V, wider than friction + the direction check's 0.3 V): 1.098 / 0.961 /
-    0.802 and -1.194 / -0.969 / -0.786 V; without ``GRAVITY_BAND_ALLOWANCE_V`` joint 2, held by PD
+    0.466 / 0.394 / 0.312 V, left -0.630 / -0.368 / -0.276 V (at most 8 % off, joint 3's left edge).
+    The wide band (0.8-1.2 V, wider than friction + the direction check's 0.3 V): 1.324 / 0.958 /
+    0.795 and -1.210 / -0.964 / -0.801 V (at most 10.4 %); without ``GRAVITY_BAND_ALLOWANCE_V`` joint 2, held by PD
     through its band, stopped with "the sign looks wrong" (-0.69 V net, 0.13 rad/s the other way)."""
     cfg = _vertical_three_link(band)
     result = identify_deadzone(cfg, SimServoIO(cfg["robot"]), positions_deg=[0.0], repeats=1)
@@ -203,9 +207,7 @@ def test_identify_friction_of_a_gravity_loaded_arm_takes_the_weight_off() -> Non
     for j, joint in enumerate(result["joints"]):
         assert joint["offset_V"] == pytest.approx(_VERTICAL_BAND["left_V"][j], rel=0.05)
         assert joint["coulomb_V"] == pytest.approx(act["coulomb_V"][j], rel=0.05)
-        kr = act["torque_per_volt_Nm_per_V"][j] * act["gear_ratio"][j]          # joint torque per volt
-        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / kr
-        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.05)
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(_true_viscous(act, j), rel=0.05)
 
 
 @pytest.mark.parametrize("joint", [0, 1, 2])
@@ -271,7 +273,8 @@ def test_friction_fit_takes_the_band_width_when_the_command_changes_sign() -> No
     assert fit["viscous_V_s_per_rad"] == pytest.approx(1.39, abs=1e-9) and fit["rms_residual_V"] < 1e-9
     flat = _friction_fit(*_synthetic_friction(0.0))
     assert "band_width_V" not in flat
-    assert flat["intercept_right_V"] == pytest.approx(0.4 + 0.43) and flat["intercept_left_V"] == pytest.approx(-0.35 - 0.43)
+    assert flat["intercept_right_V"] == pytest.approx(0.4 + 0.43)
+    assert flat["intercept_left_V"] == pytest.approx(-0.35 - 0.43)
 
 
 def test_identify_friction_on_the_six_axis_arm() -> None:
@@ -290,7 +293,19 @@ def test_identify_friction_on_the_six_axis_arm() -> None:
     assert joint2["coulomb_V"] == pytest.approx(act["coulomb_V"][1], rel=0.05)
     assert joint2["band_width_V"] == pytest.approx(0.75, rel=0.05)
     for j, joint in enumerate(result["joints"]):
-        kr = act["torque_per_volt_Nm_per_V"][j] * act["gear_ratio"][j]
-        viscous = act["back_emf_V_s_per_rad"][j] + act["viscous_Nms_per_rad"][j] / kr
-        assert joint["viscous_V_s_per_rad"] == pytest.approx(viscous, rel=0.05), j
+        assert joint["viscous_V_s_per_rad"] == pytest.approx(_true_viscous(act, j), rel=0.05), j
         assert joint["rms_residual_V"] < 0.01, j
+
+
+def test_the_band_test_reports_what_its_encoder_resolves() -> None:
+    """``band_resolution``: one band-test point's voltage resolution under the encoder's quantization.
+    It scales with the count size (2^14 counts/rev: 16 times 2^18) and flags the coarse encoder
+    (0.21 V on the vertical 3-link arm's joint 1 over 28 ms; the shipped 2^18 give 0.013 V)."""
+    from stack.identify import BAND_RESOLUTION_WARN_V, _Bench, band_resolution
+
+    fine = _vertical_three_link()
+    coarse = load_config("configs/three_link.yaml", ["robot.encoder.counts_per_rev=[16384,16384,16384]"])
+    r_fine, r_coarse = (band_resolution(_Bench(c, SimServoIO(c["robot"])), 0, 0.028) for c in (fine, coarse))
+    assert r_coarse == pytest.approx(16.0 * r_fine, rel=1e-9)
+    assert r_fine < BAND_RESOLUTION_WARN_V < r_coarse
+    assert r_fine == pytest.approx(0.0132, abs=5e-4)
