@@ -309,3 +309,25 @@ def test_the_band_test_reports_what_its_encoder_resolves() -> None:
     assert r_coarse == pytest.approx(16.0 * r_fine, rel=1e-9)
     assert r_fine < BAND_RESOLUTION_WARN_V < r_coarse
     assert r_fine == pytest.approx(0.0132, abs=5e-4)
+
+
+def test_a_band_test_braked_by_the_weight_runs_fast_enough_to_stay_valid() -> None:
+    """``band_speed``: on the vertical 3-link arm at q = 0 the weight brakes joint 3 moving down at
+    0 V at tens of rad/s²; at the base 0.8 rad/s it slows below half its speed inside the test and
+    the point is dropped (nan), at the speed ``band_speed`` gives it stays valid.  (At q = 0 the
+    hinge fit still finds the band from the other points; at −30°/+30° with 2 repeats joint 2's right
+    edge came out 21 % off at the base speed, 7.5 % with it.)"""
+    import stack.identify as ident
+
+    cfg = _vertical_three_link()
+    bench = ident._Bench(cfg, SimServoIO(cfg["robot"]))
+    bench.start()
+    try:
+        joint, direction, window = 2, -1, ident.BAND_MIN_WINDOW_S
+        speed = ident.band_speed(bench, joint, direction, 0.3, window, 0.0)
+        assert speed > 2.0 * ident.BAND_SPEED_RAD_S
+        slow = ident._band_test(bench, joint, direction, 0.0, 0.0, window, ident.BAND_SPEED_RAD_S)
+        fast = ident._band_test(bench, joint, direction, 0.0, 0.0, window, speed)
+    finally:
+        bench.stop()
+    assert np.isnan(slow) and np.isfinite(fast)
