@@ -126,7 +126,7 @@ class _Bench:
         self.loaded = carries_gravity(self.model)
         self.gravity_v = np.zeros(self.n)
         self._zero = np.zeros(self.n)
-        self._k = self.model.actuators.joint_torque_per_volt
+        self.k = self.model.actuators.joint_torque_per_volt     # K r per joint, N·m/V
         # the direction check's voltage threshold: under gravity the net voltage u − g/(K r) passes
         # through the dead band being identified, which may eat up to GRAVITY_BAND_ALLOWANCE_V of it
         self.direction_min_v = DIRECTION_MIN_V + (GRAVITY_BAND_ALLOWANCE_V if self.loaded else 0.0)
@@ -165,7 +165,7 @@ class _Bench:
     def _update_gravity(self) -> None:
         if self.loaded:
             self.model.bias(self.theta, self._zero, self.gravity_v)
-            self.gravity_v /= self._k
+            self.gravity_v /= self.k
 
     def stop(self) -> None:
         try:
@@ -290,7 +290,7 @@ class _Bench:
             self.hold_others(joint)
             self.u[joint] = self.pd(joint, where, 0.0) if self.loaded else 0.0
             self.tick()
-            if 2 * k >= ticks:
+            if self.loaded and 2 * k >= ticks:
                 held += self.u[joint]
         if not self.loaded:
             return
@@ -346,7 +346,7 @@ def band_window(bench: _Bench, joint: int, u_max: float) -> float:
     model (on a 3-joint arm the distal joints' bands came out 18 % and 51 % off)."""
     m = bench.model.mass_matrix(bench.theta)[joint, joint]
     # under gravity the joint's weight, g_j/(K r) volts, may add to the largest test voltage
-    accel = bench.model.actuators.joint_torque_per_volt[joint] * (abs(u_max) + abs(bench.gravity_v[joint])) / m
+    accel = bench.k[joint] * (abs(u_max) + abs(bench.gravity_v[joint])) / m
     limit = BAND_SPEED_CHANGE * BAND_SPEED_RAD_S / accel if accel > 0.0 else BAND_WINDOW_S
     return float(min(BAND_WINDOW_S, max(BAND_MIN_WINDOW_S, limit)))
 
@@ -368,7 +368,7 @@ def band_speed(bench: _Bench, joint: int, direction: int, u_test: float, window_
     if not bench.loaded:
         return BAND_SPEED_RAD_S
     a = bench.model.actuators
-    k = a.joint_torque_per_volt[joint]
+    k = bench.k[joint]
     # (M⁻¹)_jj K r, not K r / M_jj: over tens of ms the PD-held joints give way, and the tested one
     # accelerates as if they were free (the vertical arm's joint 2 lost 60 % more speed than K r / M_jj)
     per_volt = bench.model.inverse_inertia(bench.theta)[joint, joint]
@@ -412,7 +412,8 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
             angles.append(bench.theta.copy())
     t = np.asarray(times)
     q = np.asarray(angles)
-    acc, vel = _acceleration(t, q[:, joint])
+    raw, vel = _acceleration(t, q[:, joint])
+    acc = raw
     if bench.n > 1:
         # the held joints are not rigid: add their accelerations through the inertia coupling, so
         # that acc = (M θ̈)_j / M_jj, which is what the joint's voltage and friction act on (eq. (1))
@@ -427,7 +428,6 @@ def _band_test(bench: _Bench, joint: int, direction: int, u_test: float, home: f
     if direction * vel <= 0.0:       # stopped or reversed inside the window: not a valid point
         return math.nan
     if bench.loaded:
-        raw, _ = _acceleration(t, q[:, joint])
         slowest = direction * vel - abs(raw) * 0.5 * (t[-1] - t[0])    # the window's slower end
         if slowest < (1.0 - BAND_SPEED_CHANGE) * BAND_SPEED_RAD_S:
             return math.nan
@@ -443,7 +443,7 @@ def band_resolution(bench: _Bench, joint: int, window_s: float) -> float:
     samples = max(3, int(window_s / bench.period))
     sigma = bench.rad_per_count[joint] / math.sqrt(12.0)
     accel = 2.0 * sigma * math.sqrt(180.0 / samples) / window_s ** 2
-    per_volt = bench.model.actuators.joint_torque_per_volt[joint] / bench.model.mass_matrix(bench.theta)[joint, joint]
+    per_volt = bench.k[joint] / bench.model.mass_matrix(bench.theta)[joint, joint]
     return float(accel / per_volt)
 
 
@@ -581,11 +581,10 @@ def identify_deadzone(cfg: dict, io: ServoIO, *, ramp_V_per_s: float = 0.2,
                                                       speeds[direction]))
                         a = np.asarray(acc)
                         ok = np.isfinite(a)
-                        u_ok, s_ok = np.asarray(us)[ok], np.asarray(ss)[ok]
-                        if bench.loaded:
-                            br, bl = _hinge_fit(u_ok, s_ok, a[ok], float(tests.max()), float(tests.min()))
-                        else:
-                            br, bl = _hinge_fit(u_ok, s_ok, a[ok], right_max, left_min)
+                        # the fit's grid: the break-away edges, or under gravity the whole span tested
+                        grid_r, grid_l = (float(tests.max()), float(tests.min())) if bench.loaded \
+                            else (right_max, left_min)
+                        br, bl = _hinge_fit(np.asarray(us)[ok], np.asarray(ss)[ok], a[ok], grid_r, grid_l)
                         band["right"].append(br)
                         band["left"].append(bl)
                         say(f"joint {j + 1} at {pos:g}° run {rep + 1}: dead band {bl:+.3f} .. {br:+.3f} V")
@@ -704,7 +703,7 @@ def _inertial_volts(bench: _Bench, joint: int, w_first: np.ndarray, t_first: flo
     if span <= 0.0:
         return 0.0
     m = bench.model.mass_matrix(bench.theta)
-    return float(m[joint] @ (bench.velocity - w_first)) / (bench.model.actuators.joint_torque_per_volt[joint] * span)
+    return float(m[joint] @ (bench.velocity - w_first)) / (bench.k[joint] * span)
 
 
 def write_fragment(result: dict, path: str | Path, *, source: str = "") -> Path:
