@@ -22,9 +22,13 @@ other's before both fall), the guard
     started (docs/learning.md measures it); for a law whose learning destroys (the diverging
     literal eq. 27) holding is what keeps the best.
 
-The guard cannot tell a regression from a change of the plant (a payload): after a change it
-freezes at the best state learned before it.  Re-run (``--weights`` resumes from the best state)
-to learn the changed plant.
+A replay that ends worse than the best by more than the threshold shows that the best state no
+longer gives its error: the plant changed (a payload) or carries state that no restore brings
+back.  The guard then **re-baselines** (``action: rebaseline`` in its events): the replayed trial
+becomes the reference best, learning across trials resumes at the best trial's rates ×
+``rate_factor``, and the restores are counted afresh.  *Changed deliberately (this stop):* the
+guard used to stay frozen at the pre-change state for good.  A held state (``frozen: hold``) is
+not judged again.
 
 Each action is a line in the progress output and an entry under ``regression_guard`` in
 summary.json.  The state that produced the best trial is what a run writes as its weights when
@@ -92,8 +96,10 @@ class RegressionGuard:
         if worst <= self.threshold or self.best_state is None or trial <= self.grace:
             return None
         pct = f"{100 * worst:.0f} %"
-        if self.frozen:               # already frozen at the best state: nothing more to undo
-            return None
+        if self.frozen:
+            if self.stage == "replay":        # the best state, replayed, no longer gives the best
+                return self._rebaseline(trial, rms, worst, pct)
+            return None                       # held: nothing more to undo
         self._load_best()                                          # every learned array, and its rates
         self.restores += 1
         if self.action == "stop" or self.restores >= self.max_restores:
@@ -108,8 +114,26 @@ class RegressionGuard:
         return self._event(trial, worst, action, f"regression guard: trial {trial} is {pct} worse than trial "
                            f"{self.best_trial}; its learned state restored, {what}")
 
-    def _event(self, trial: int, worst: float, action: str, note: str) -> str:
-        self.events.append({"trial": trial, "worse_by": worst, "restored_trial": self.best_trial,
+    def _rebaseline(self, trial: int, rms: list[float], worst: float, pct: str) -> str:
+        """A replay of the best state (its learned arrays and its rates: what the best trial ran)
+        ended worse than the best by more than the threshold: that state no longer reproduces its
+        error - the plant changed (a payload) or carries state no restore brings back.  Freezing
+        there would hold a stale reference (measured: +5 kg payload, 0.65 / 3.6° for good), so the
+        replayed trial becomes the reference and learning across trials resumes, at the rates the
+        best trial ran with × ``rate_factor``, with the restores counted afresh."""
+        before = self.best_trial
+        self.stage, self.learning, self.restores = "learn", True, 0
+        self._set_best(trial, rms)
+        self.controller.scale_learning_rate(self.rate_factor)
+        self.rate_scale *= self.rate_factor
+        self.best_rate_scale = self.rate_scale
+        return self._event(trial, worst, "rebaseline", f"regression guard: trial {trial} replayed trial {before}'s "
+                           f"state and is {pct} worse: that state no longer gives its error (the plant changed?); "
+                           f"trial {trial} is the new reference, learning goes on at rate × {self.rate_scale:g}", before)
+
+    def _event(self, trial: int, worst: float, action: str, note: str, restored: int | None = None) -> str:
+        self.events.append({"trial": trial, "worse_by": worst,
+                            "restored_trial": self.best_trial if restored is None else restored,
                             "action": action, "rate_scale": self.rate_scale})
         return note
 

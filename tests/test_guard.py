@@ -85,7 +85,7 @@ def _trial(guard: RegressionGuard, ctl: _Learner, k: int, rms: list[float], lear
     return start, guard.after_trial(k, k > 0 and guard.learning, rms)
 
 
-def test_the_guard_lowers_the_rate_then_freezes_replaying_then_holding_the_best_state() -> None:
+def test_the_guard_lowers_the_rate_then_freezes_replaying_then_rebaselines_a_stale_best() -> None:
     ctl = _Learner()
     guard = RegressionGuard(SECTION, ctl)
     _trial(guard, ctl, 0, [1.0, 1.0], 0.0)                    # PD only: the scale
@@ -99,10 +99,14 @@ def test_the_guard_lowers_the_rate_then_freezes_replaying_then_holding_the_best_
     assert np.array_equal(ctl.w, start2) and ctl.rate == 1.0   # the best state and the rate it ran with
     start5, note = _trial(guard, ctl, 5, [0.21, 0.21], 1.0)    # a replay within 10 %: nothing to do
     assert note is None and np.array_equal(start5, start2)
-    start6, note = _trial(guard, ctl, 6, [0.3, 0.3], 1.0)      # a worse replay: still the best state
-    assert note is None and np.array_equal(start6, start2) and guard.learning
-    assert [e["action"] for e in guard.events] == ["lower_rate", "stop"]
     assert guard.summary()["learning_stopped"] and guard.summary()["restores"] == 2
+    start6, note = _trial(guard, ctl, 6, [0.3, 0.3], 1.0)      # a replay 50 % worse: the state is stale
+    assert np.array_equal(start6, start2) and note and "new reference" in note
+    assert not guard.frozen and guard.learning and guard.best_trial == 6 and guard.restores == 0
+    assert ctl.rate == 0.5 and np.array_equal(guard.best_state["w"], start2)
+    start7, note = _trial(guard, ctl, 7, [0.25, 0.25], 1.0)    # learning carries on from where it is
+    assert note is None and np.array_equal(start7, start2 + 1.0) and guard.best_trial == 7
+    assert [e["action"] for e in guard.events] == ["lower_rate", "stop", "rebaseline"]
 
 
 def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
@@ -116,3 +120,34 @@ def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
         _, note = _trial(guard, ctl, k, [0.4, 0.3], 1.0)       # held: nothing learned, nothing undone
         assert note is None and np.array_equal(ctl.w, np.zeros(3)) and not guard.learning
     assert [e["action"] for e in guard.events] == ["stop"]
+
+
+def _add_payload(runner, kg: float) -> None:
+    """A point mass at the tip of link 2 (a1 += m(l1² + l2²), a2 += m l2², a3 += m l1 l2)."""
+    k = runner.cfg["robot"]["kinematics"]
+    l1, l2 = k["l1_m"], k["l2_m"]
+    p = runner.io.plant.params
+    p[0] += kg * (l1 * l1 + l2 * l2)
+    p[1] += kg * l2 * l2
+    p[2] += kg * l1 * l2
+
+
+def test_after_a_payload_the_guard_rebaselines_and_learning_recovers() -> None:
+    """+5 kg after trial 5: the guard restores the pre-payload best, its replay is worse too (the
+    plant changed), so it takes the replay as the new reference and learning goes on; frozen at the
+    pre-payload state (the guard before this change) joint 2 stayed near 3° (docs/learning.md)."""
+    from stack.config import load_config
+    from tests.conftest import CONFIGS
+    cfg = load_config(CONFIGS / "improved_network.yaml", ["output.figures=false", "output.timeseries=false",
+                                                          "controller.regression_guard.enabled=true"])
+    runner = build_runner(cfg)
+    runner.after_trial.append(lambda k: _add_payload(runner, 5.0) if k == 5 else None)
+    summary = execute(runner, 14)
+    guard = summary["regression_guard"]
+    actions = [e["action"] for e in guard["events"]]
+    assert actions[:3] == ["lower_rate", "stop", "rebaseline"], guard["events"]
+    assert not guard["learning_stopped"] and guard["stage"] == "learn"
+    rms = [t["rms_position_error_deg"] for t in summary["trials"]]
+    rebased = guard["events"][2]["trial"]
+    assert rms[rebased][1] > 1.0                               # the pre-payload state on the new plant
+    assert rms[-1][1] < 0.1 * rms[rebased][1] and rms[-1][0] < 0.2 * rms[rebased][0], rms

@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 PAPER = "configs/paper_simulation.yaml"
 EXPERIMENT = "configs/paper_experiment.yaml"
 PAYLOAD_KG, PAYLOAD_AFTER = 5.0, 5
+ISSUE_CT_DEG = (0.048, 0.037)     # issue 11: exact computed torque, lag-consistent error (its study)
 
 
 def _err(a: float, k: float) -> list[str]:
@@ -91,9 +92,16 @@ CONTROLLERS: dict[str, list[str]] = {
 }
 
 
+# the improved network again with other seeds of its initial weights: does what it shows hold
+# beyond one draw?  Measured beside the table (not in it, not in the figure).
+SEEDS = (1, 2)
+SEEDED: dict[str, list[str]] = {f"improved NN, seed {s}": [*CONTROLLERS["improved NN"], f"controller.network.seed={s}"]
+                                for s in SEEDS}
+
+
 def overrides(case: str, controller: str) -> list[str]:
     sets = ["output.figures=false", "output.timeseries=false", "trajectory.feasibility=check",
-            *CASES[case][2], *CONTROLLERS[controller]]
+            *CASES[case][2], *{**CONTROLLERS, **SEEDED}[controller]]
     if case == "fig3" and controller.startswith("improved NN"):   # Fig. 3's input is the error itself
         sets = [s for s in sets if not s.startswith("controller.network.input=")]
     return sets
@@ -213,9 +221,9 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
             pd_ref = pd["rms"][min(k, len(pd["rms"]) - 1)]       # PD-only at the same trial
             if not all(a < b for a, b in zip(imp["rms"][k], pd_ref)):
                 below.append(f"{c} trial {k}: {_fmt(imp['rms'][k])} vs PD {_fmt(pd_ref)}")
-        kb, b = best(imp, _first_learning(c, trials))
-        if not all(a <= 1.2 * x for a, x in zip(imp["rms"][trials], b)):
-            diverge.append(f"{c}: trial {trials} {_fmt(imp['rms'][trials])} vs best {_fmt(b)} (trial {kb})")
+        why = divergence(c, imp, trials)
+        if why:
+            diverge.append(f"{c}: {why}")
         if "rms" in ilc and len(ilc["rms"]) > 10:
             ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
             near_ilc.append((c, ratio))
@@ -228,6 +236,10 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
                 % trials, not below, "; ".join(below) or f"all {len(feasible)} feasible cases"))
     out.append(("no divergence: improved NN's trial %d within 1.2× its best trial" % trials, not diverge,
                 "; ".join(diverge) or f"none of {len(feasible)} diverges"))
+    seeded = seed_divergence(results, trials, feasible)
+    if seeded is not None:
+        out.append((f"the same with the network's initial weights drawn from seeds {', '.join(map(str, SEEDS))}",
+                    not seeded[1], "; ".join(seeded[1]) or f"none of {seeded[0]} runs diverges"))
     within = [c for c, r in near_ilc if r <= 1.5]
     need = math.ceil(2 * len(near_ilc) / 3)
     out.append(("improved NN's trial 10 within 1.5× lag-matched ILC on both joints in ≥ 2/3 of the cases",
@@ -236,16 +248,58 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
                 + ", ".join(f"{c} {r:.2f}" for c, r in near_ilc)))
     p, ct = results["paper"]["improved NN"], results["paper"]["CT"]
     if "rms" in p and "rms" in ct and len(p["rms"]) > 10 and len(ct["rms"]) > 10:
-        ok = all(a <= x for a, x in zip(p["rms"][10], ct["rms"][10])) and \
-            all(a <= x for a, x in zip(p["rms"][10], (0.048, 0.037)))
-        out.append(("paper case: improved NN's trial 10 at or below exact computed torque (issue: 0.048 / 0.037)",
-                    ok, f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
+        # two bars: the issue's figure for exact computed torque, and this suite's CT (lag-matched,
+        # outer loop = the PD over the model's inertia), which tracks better than the issue's
+        for bar, ref in (("the issue's exact computed torque, 0.048 / 0.037", ISSUE_CT_DEG),
+                         ("this suite's CT at trial 10", ct["rms"][10])):
+            out.append((f"paper case: improved NN's trial 10 at or below {bar}",
+                        all(a <= x for a, x in zip(p["rms"][10], ref)),
+                        f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
     out.append((f"regression guard ({GUARDED}): no learning trial more than 10 % above the best so far after it acts "
                 "(payload case: best so far counted from the first trial after the change)",
                 not guard_bad, "; ".join(guard_bad) or
                 (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
                  else "the guard did not act in any case")))
     return out
+
+
+def divergence(case: str, r: dict, trials: int) -> str | None:
+    """Why run ``r`` diverged (its last trial above 1.2× its best, or a fault), None if it did not."""
+    if r.get("faults") or len(r.get("rms") or []) <= trials:
+        return "faulted"
+    kb, b = best(r, _first_learning(case, trials))
+    if all(a <= 1.2 * x for a, x in zip(r["rms"][trials], b)):
+        return None
+    return f"trial {trials} {_fmt(r['rms'][trials])} vs best {_fmt(b)} (trial {kb})"
+
+
+def seed_divergence(results: dict, trials: int, feasible: list[str]) -> tuple[int, list[str]] | None:
+    """The no-divergence check on the improved network's other seeds: (runs, the ones that fail);
+    None when those runs are not in the results (an older --json)."""
+    runs = [(c, name, results[c].get(name)) for c in feasible for name in SEEDED]
+    if any(r is None for _, _, r in runs):
+        return None
+    bad = [(c, name, divergence(c, r, trials)) for c, name, r in runs]
+    return len(runs), [f"{c} ({name}): {why}" for c, name, why in bad if why]
+
+
+def seed_table(results: dict, trials: int) -> str:
+    """The improved network's trial 10 and trial ``trials`` for each seed, case by case."""
+    names = ["improved NN", *SEEDED]
+    seeds = [0, *SEEDS]
+    head = " | ".join(f"seed {s}: trial 10 → {trials}" for s in seeds)
+    rows = [f"| case | {head} |", "|---" * (len(names) + 1) + "|"]
+    for c, (title, _, _) in CASES.items():
+        cells = []
+        for n in names:
+            r = results[c].get(n, {})
+            cells.append(f"{_fmt(_at(r, 10))} → {_fmt(_at(r, trials))}" if "rms" in r else "-")
+        rows.append(f"| {title} | " + " | ".join(cells) + " |")
+    paper = [_at(results["paper"].get(n, {}), 10) for n in names]
+    rows += ["", "The paper case's trial 10 at or below the issue's exact computed torque (0.048 / 0.037): "
+             + ", ".join(f"seed {s} {'yes' if v and all(a <= x for a, x in zip(v, ISSUE_CT_DEG)) else 'no'}"
+                         for s, v in zip(seeds, paper)) + "."]
+    return "\n".join(rows)
 
 
 def _fmt(v: list[float] | None) -> str:
@@ -321,17 +375,26 @@ Controllers (issue 11; `controller.kind`, `stack/controllers/`):
 * **improved NN** - `configs/improved_network.yaml`: the network's input is the desired state
   [θd, θ̇d, θ̈d] (scaled by its peaks), a linear path beside the hidden layer (u_n = V f(W q) + C q,
   C learned by the same gradient), and the velocity error is lag-matched (θ̇d delayed by the
-  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample).  Regression guard off.
+  estimator's own lag: 1.64 ms for the 100 Hz low-pass plus half a sample).  Its rates were tuned
+  over this suite (γ = [0.1, 0.04], λ = 0.02, C at 0.6 γ, rates × 1/(1 + k/40) in learning trial
+  k + 1; the paper's are [0.07, 0.04], 0.01, 1 γ, constant): with the paper's rates the sum of
+  sines ended at 1.29× its best trial; with these none of the 42 runs (14 cases × network seeds
+  0, 1, 2) ends above 1.2× its best, and the geometric mean of the 84 trial-30 errors (both joints)
+  is 4 % lower than the same 42 runs at the paper's rates (measured while tuning).  The price is a slower sum of sines: joint 2 at trial 30 0.183 / 0.130 / 0.405°
+  for seeds 0 / 1 / 2 against 0.145 / 0.086 / 0.078° with the paper's rates.  Regression guard off.
 * **improved NN + guard** - the same with the regression guard on (`stack/guard.py`: a trial more
   than 10 % worse than the best on a joint, after 5 grace trials, restores the best trial's
   learned state and rates and halves the rates; the second time learning stops and every later
-  trial replays the best state).
+  trial replays the best state; a replay that ends more than 10 % worse than the best shows the
+  best state no longer gives its error, and the guard re-baselines: that trial becomes the
+  reference and learning resumes at half the rates).
 * **ILC** - PD-type Arimoto ILC with a zero-phase Q filter (20 Hz), lag-matched.
 * **Slotine–Li** - adaptive control in voltage form, 9 parameters, lag-matched.
 * **CT** - computed torque with the learning law's nominal model (the exact one where the case
   has no model error), outer loop = the PD divided by the model's inertia at θ2 = 0, lag-matched.
 
-The suite runs its 98 runs (14 cases × 7 controllers, 30 learning trials each) in two worker
+The suite runs its 126 runs (14 cases × 7 controllers, and the improved network with two more
+seeds of its initial weights; 30 learning trials each) in two worker
 processes (`--jobs 2`), longest runs first, after compiling every kernel once in the parent (the
 network's runs take the loop's fused compiled tick, `stack.batch.engine.fused_segment`, about 5×
 the per-call tick's rate; PD, ILC, Slotine–Li and CT run the per-call tick).  The
@@ -339,17 +402,29 @@ wall-clock time below was measured on the shared development machine (2 cores sh
 sessions: the load average is given); the CPU time is the sum over the workers, so CPU-s / 2 is
 what the suite needs on two free cores.
 
-Why the guard is off in `configs/improved_network.yaml`: restoring the best trial's learned state
-(W, V, C and the rates it ran with) does not bring its error back.  Measured (learning-model error
-±50 %, the trial after the guard froze learning, every trial starting from the identical W, V, C
-and rates): joint 1 repeats to 4 digits (0.0335°) but joint 2 grows 0.041 → 0.057 → 0.067 →
-0.074° while θ2 at the start of the trial drifts −0.00155 → −0.00230 rad.  The plant carries state
-across trials that no controller restore brings back (our reading: joint 2's weak PD, 0.1 V/deg,
-against 0.4 V of Coulomb friction leaves a position offset that only the learned term removes),
-and a +5 kg payload looks to the guard exactly like a regression, so it freezes at the pre-payload
-state.  Holding the best state with no learning (`frozen: hold`) is worse still: the network's
-adaptation within a trial is part of its performance (the network without the linear path, paper
-case, learning stopped after trial 10: joint 2 0.028° → 0.045°).  The "improved NN + guard" rows below measure the guard on every case.
+Why the guard is off in `configs/improved_network.yaml`, and why no guard meets the issue's bar
+("no learning trial more than 10 % above the best so far after it acts") on these cases: a trial's
+error is not a function of the learned state alone.  Measured with learning stopped outright
+(`controller.regression_guard.action=stop`, `frozen=hold`: the same W, V, C every later trial,
+nothing learned; `servostack run configs/improved_network.yaml --trials 30 --set
+driver.options.noise_counts=8 --set controller.regression_guard.enabled=true --set
+controller.regression_guard.action=stop --set controller.regression_guard.frozen=hold`):
+
+* encoder noise σ = 8 counts: the held trials 12-30 scatter 0.047-0.096° on joint 1 (the best
+  learning trial: 0.040°) - a fixed controller varies 2× from one noise draw to the next, so no
+  restore keeps every later trial within 10 %;
+* learning-model error ±50 %: joint 1 repeats to 4 digits (0.0395°) but joint 2 drifts
+  0.145-0.231° against the best trial's 0.032°: the plant carries state across trials that no
+  controller restore brings back (our reading: joint 2's weak PD, 0.1 V/deg, against 0.4 V of
+  Coulomb friction leaves a position offset that only the learned term, adapting within the trial,
+  removes);
+* a 4096-count encoder: joint 2 0.170-0.188° against the best trial's 0.097°.
+
+Replaying the best state (it adapts within the trial, nothing carried) does not bring its error
+back for the same reason.  Where the guard now does what a user needs is a changed plant: with a
++5 kg payload after trial 5 it used to freeze at the pre-payload state for good (trial 30: 0.686 /
+3.443°); the replay that fails now re-baselines it and learning recovers (trial 30: 0.046 /
+0.034°; without the guard 0.039 / 0.031°).
 
 Why the network stays 10-60× above ILC: ILC learns a feed-forward table with one value per tick of
 the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in most cases);
@@ -376,6 +451,11 @@ def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
              f"{meta.get('warm_up_s', float('nan')):.0f} s, {meta['runs']} runs"
              + (f" (cases {', '.join(meta['merged'])} re-run and merged)" if meta.get("merged") else "") + ".\n",
              table(results, trials), "", "![learning curves](figures/learning_curves.png)", "",
+             "### The improved network with other initial weights\n",
+             "The same improved-NN runs with `controller.network.seed` 1 and 2 (seed 0 is the table's): "
+             "RMS error joint 1 / joint 2 [deg] at trial 10 → at the last trial.\n",
+             seed_table(results, trials) if all(n in results[c] for c in results for n in SEEDED)
+             else "(not in this run's results)", "",
              "## What issue 11 asks, measured\n", "| criterion | met | measured |", "|---|---|---|"]
     crit.append(("the suite runs in under 10 minutes on 2 cores", meta["wall_s"] < 600,
                  f"{meta['wall_s']:.0f} s wall-clock (2 processes, load average {meta['load']:.1f}), "
@@ -407,7 +487,7 @@ def main() -> int:
     if unknown:
         print(f"unknown case {unknown[0]!r}; choose from {', '.join(CASES)}", file=sys.stderr)
         return 2
-    jobs = sorted([(c, k, args.trials) for c in cases for k in CONTROLLERS], key=job_cost, reverse=True)
+    jobs = sorted([(c, k, args.trials) for c in cases for k in [*CONTROLLERS, *SEEDED]], key=job_cost, reverse=True)
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     warm_s = warm_up()
