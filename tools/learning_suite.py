@@ -319,8 +319,13 @@ def table(results: dict, trials: int) -> str:
             kb, b = best(r)
             g = r.get("guard") or {}
             notes = ", ".join(r["faults"]) or "-"
-            if g.get("restores"):
-                notes += f"; guard ×{g['restores']}" + (" (stopped)" if g.get("learning_stopped") else "")
+            acts = [e["action"] for e in g.get("events", [])]
+            if acts:
+                rebased = acts.count("rebaseline")
+                restores = len(acts) - rebased
+                notes += (f"; guard: {restores} restore{'s' * (restores != 1)}"
+                          + (f", {rebased} re-baseline{'s' * (rebased != 1)}" if rebased else "")
+                          + (" (stopped)" if g.get("learning_stopped") else ""))
             rows.append(f"| {title} | {name} | {_fmt(_at(r, 0))} | {_fmt(b)} ({kb}) | {_fmt(_at(r, 10))} | "
                         f"{_fmt(_at(r, trials))} | {r['learned_norm']:.3g} | {notes} |")
         title = ""
