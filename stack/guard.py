@@ -152,5 +152,7 @@ class RegressionGuard:
         return float(np.mean([v / r for v, r in zip(rms, ref)]))
 
     def summary(self) -> dict:
-        return {"enabled": self.enabled, "best_trial": self.best_trial, "restores": self.restores,
+        rebaselines = sum(e["action"] == "rebaseline" for e in self.events)
+        return {"enabled": self.enabled, "best_trial": self.best_trial,
+                "restores": len(self.events) - rebaselines, "rebaselines": rebaselines,
                 "learning_stopped": self.frozen, "stage": self.stage, "rate_scale": self.rate_scale, "events": self.events}

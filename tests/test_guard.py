@@ -107,6 +107,7 @@ def test_the_guard_lowers_the_rate_then_freezes_replaying_then_rebaselines_a_sta
     start7, note = _trial(guard, ctl, 7, [0.25, 0.25], 1.0)    # learning carries on from where it is
     assert note is None and np.array_equal(start7, start2 + 1.0) and guard.best_trial == 7
     assert [e["action"] for e in guard.events] == ["lower_rate", "stop", "rebaseline"]
+    assert guard.summary()["restores"] == 2 and guard.summary()["rebaselines"] == 1   # over the whole run
 
 
 def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
