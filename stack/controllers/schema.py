@@ -72,7 +72,8 @@ REGRESSION_GUARD = Mapping({
                            doc="at this many restores learning stops, frozen at the best state"),
     "grace_trials": Number(0, integer=True, min=0, doc="the first learning trials are judged but never acted on"),
     "frozen": Choice(["replay", "hold"], "replay",
-                     doc="once stopped: every trial starts again from the best state (replay) or the "
+                     doc="once stopped: every trial starts again from the best state (replay; a replay "
+                         "that ends worse than the threshold re-baselines and learning resumes) or the "
                          "best state is held with no learning (hold)"),
 })
 
