@@ -431,14 +431,15 @@ back for the same reason.  Where the guard now does what a user needs is a chang
 3.443°); the replay that fails now re-baselines it and learning recovers (trial 30: 0.046 /
 0.034°; without the guard 0.039 / 0.031°).
 
-Why the network stays 10-60× above ILC: ILC learns a feed-forward table with one value per tick of
-the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in most cases);
-the network learns a function of the desired state [θd, θ̇d, θ̈d] that must hold at every point of
-the trajectory with 4 hidden nodes and a linear path, and settles at 0.01-0.04° (0.15-0.87° on
-point-to-point joint 2).  Only with a coarse or noisy encoder (σ = 8 counts; 4096 counts), where
-ILC's table learns the noise too, is it within 1.4-3× of ILC.  Tried and measured (1 to 8 cases, 20-30
-trials), none closer: 16 hidden nodes at a quarter of the rates, the rate schedule 1/(1 + k/τ)
-with τ = 5, 10, 20, the linear path at 0.1, 0.3 and 2× the output layer's rate, 8 hidden nodes.
+Why the network stays 10-700× above ILC at trial 10: ILC learns a feed-forward table with one value
+per tick of the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in
+most cases); the network learns a function of the desired state [θd, θ̇d, θ̈d] that must hold at
+every point of the trajectory with 4 hidden nodes and a linear path, and settles at 0.01-0.04°
+(0.09 / 0.18° on the sum of sines, 0.19 / 0.85° point-to-point).  Only with a coarse or noisy
+encoder (σ = 8 counts; 4096 counts), where ILC's table learns the noise too, is it within 1-3× of
+ILC.  Tried and measured (1 to 14 cases, 20-30 trials), none closer: 16 hidden nodes at a quarter
+of the rates, 8 hidden nodes, the linear path at 0.1-4× the output layer's rate, the rate schedule
+1/(1 + k/τ) with τ = 5-80, and the 65 rate sets of the tuning above.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
