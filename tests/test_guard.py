@@ -123,14 +123,14 @@ def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
     assert [e["action"] for e in guard.events] == ["stop"]
 
 
-def _add_payload(runner, kg: float) -> None:
-    """A point mass at the tip of link 2 (a1 += m(l1² + l2²), a2 += m l2², a3 += m l1 l2)."""
-    k = runner.cfg["robot"]["kinematics"]
-    l1, l2 = k["l1_m"], k["l2_m"]
-    p = runner.io.plant.params
-    p[0] += kg * (l1 * l1 + l2 * l2)
-    p[1] += kg * l2 * l2
-    p[2] += kg * l1 * l2
+def _learning_suite():
+    """tools/learning_suite.py as a module: its payload case is the one measured in docs/learning.md."""
+    import importlib.util
+    from tests.conftest import ROOT
+    spec = importlib.util.spec_from_file_location("servostack_learning_suite", ROOT / "tools" / "learning_suite.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_after_a_payload_the_guard_rebaselines_and_learning_recovers() -> None:
@@ -142,7 +142,9 @@ def test_after_a_payload_the_guard_rebaselines_and_learning_recovers() -> None:
     cfg = load_config(CONFIGS / "improved_network.yaml", ["output.figures=false", "output.timeseries=false",
                                                           "controller.regression_guard.enabled=true"])
     runner = build_runner(cfg)
-    runner.after_trial.append(lambda k: _add_payload(runner, 5.0) if k == 5 else None)
+    suite = _learning_suite()
+    runner.after_trial.append(lambda k: suite.add_payload(runner.io, cfg["robot"], suite.PAYLOAD_KG)
+                              if k == suite.PAYLOAD_AFTER else None)
     summary = execute(runner, 14)
     guard = summary["regression_guard"]
     actions = [e["action"] for e in guard["events"]]
