@@ -285,16 +285,17 @@ class _Bench:
         a count: a joint still creeping when its ramp began looked wired backwards."""
         where = self.theta[joint]
         ticks = int(seconds / self.period)
-        held = 0.0
+        held, samples = 0.0, 0
         for k in range(ticks):
             self.hold_others(joint)
             self.u[joint] = self.pd(joint, where, 0.0) if self.loaded else 0.0
             self.tick()
-            if self.loaded and 2 * k >= ticks:
+            if self.loaded and (2 * k >= ticks or k == ticks - 1):    # its second half (a 1-tick hold: that tick)
                 held += self.u[joint]
+                samples += 1
         if not self.loaded:
             return
-        held /= ticks - (ticks + 1) // 2
+        held /= samples
         for _ in range(int(REST_S / self.period)):
             self.hold_others(joint)
             self.u[joint] = held
