@@ -1,7 +1,10 @@
-"""Shared test helpers: paths and a loader for the shipped configs."""
+"""Shared test helpers: paths, a loader for the shipped configs, and one for the tools' scripts."""
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 from hypothesis import settings
@@ -14,6 +17,16 @@ settings.load_profile("servostack")
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
+
+
+def load_tool(name: str) -> ModuleType:
+    """``tools/<name>.py`` as the module ``servostack_<name>_tool``, registered in ``sys.modules``
+    (dataclasses look their module up there); the caller pops it when done if it must."""
+    spec = importlib.util.spec_from_file_location(f"servostack_{name}_tool", ROOT / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture

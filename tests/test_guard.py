@@ -5,8 +5,10 @@ import json
 
 import numpy as np
 
+from stack.config import load_config
 from stack.guard import RegressionGuard
 from stack.runner import build_runner, execute
+from tests.conftest import CONFIGS, load_tool
 
 # learning made to diverge: the literal eq. (27) with the coupled model (docs/reproduction.md)
 DIVERGE = ["controller.sensitivity.kind=literal", "controller.model_coupling=coupled",
@@ -123,26 +125,14 @@ def test_stop_and_hold_keeps_the_best_state_with_no_learning() -> None:
     assert [e["action"] for e in guard.events] == ["stop"]
 
 
-def _learning_suite():
-    """tools/learning_suite.py as a module: its payload case is the one measured in docs/learning.md."""
-    import importlib.util
-    from tests.conftest import ROOT
-    spec = importlib.util.spec_from_file_location("servostack_learning_suite", ROOT / "tools" / "learning_suite.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_after_a_payload_the_guard_rebaselines_and_learning_recovers() -> None:
     """+5 kg after trial 5: the guard restores the pre-payload best, its replay is worse too (the
     plant changed), so it takes the replay as the new reference and learning goes on; frozen at the
     pre-payload state (the guard before this change) joint 2 stayed near 3° (docs/learning.md)."""
-    from stack.config import load_config
-    from tests.conftest import CONFIGS
     cfg = load_config(CONFIGS / "improved_network.yaml", ["output.figures=false", "output.timeseries=false",
                                                           "controller.regression_guard.enabled=true"])
     runner = build_runner(cfg)
-    suite = _learning_suite()
+    suite = load_tool("learning_suite")      # its payload case is the one docs/learning.md measures
     runner.after_trial.append(lambda k: suite.add_payload(runner.io, cfg["robot"], suite.PAYLOAD_KG)
                               if k == suite.PAYLOAD_AFTER else None)
     summary = execute(runner, 14)
