@@ -252,8 +252,7 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
         # outer loop = the PD over the model's inertia), which tracks better than the issue's
         for bar, ref in (("the issue's exact computed torque, 0.048 / 0.037", ISSUE_CT_DEG),
                          ("this suite's CT at trial 10", ct["rms"][10])):
-            out.append((f"paper case: improved NN's trial 10 at or below {bar}",
-                        all(a <= x for a, x in zip(p["rms"][10], ref)),
+            out.append((f"paper case: improved NN's trial 10 at or below {bar}", at_or_below(p["rms"][10], ref),
                         f"improved NN {_fmt(p['rms'][10])}, CT measured {_fmt(ct['rms'][10])}"))
     out.append((f"regression guard ({GUARDED}): no learning trial more than 10 % above the best so far after it acts "
                 "(payload case: best so far counted from the first trial after the change)",
@@ -261,6 +260,11 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
                 (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
                  else "the guard did not act in any case")))
     return out
+
+
+def at_or_below(rms: list[float], ref: list[float] | tuple[float, ...]) -> bool:
+    """Every joint's RMS error at or below the reference's."""
+    return all(a <= x for a, x in zip(rms, ref))
 
 
 def divergence(case: str, r: dict, trials: int) -> str | None:
@@ -297,7 +301,7 @@ def seed_table(results: dict, trials: int) -> str:
         rows.append(f"| {title} | " + " | ".join(cells) + " |")
     paper = [_at(results["paper"].get(n, {}), 10) for n in names]
     rows += ["", "The paper case's trial 10 at or below the issue's exact computed torque (0.048 / 0.037): "
-             + ", ".join(f"seed {s} {'yes' if v and all(a <= x for a, x in zip(v, ISSUE_CT_DEG)) else 'no'}"
+             + ", ".join(f"seed {s} {'yes' if v and at_or_below(v, ISSUE_CT_DEG) else 'no'}"
                          for s, v in zip(seeds, paper)) + "."]
     return "\n".join(rows)
 
@@ -319,10 +323,8 @@ def table(results: dict, trials: int) -> str:
             kb, b = best(r)
             g = r.get("guard") or {}
             notes = ", ".join(r["faults"]) or "-"
-            acts = [e["action"] for e in g.get("events", [])]
-            if acts:
-                rebased = acts.count("rebaseline")
-                restores = len(acts) - rebased
+            if g.get("events"):
+                restores, rebased = g["restores"], g["rebaselines"]
                 notes += (f"; guard: {restores} restore{'s' * (restores != 1)}"
                           + (f", {rebased} re-baseline{'s' * (rebased != 1)}" if rebased else "")
                           + (" (stopped)" if g.get("learning_stopped") else ""))
