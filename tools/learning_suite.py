@@ -186,13 +186,11 @@ def _first_learning(case: str, k: int) -> int:
     return PAYLOAD_AFTER + 1 if case == "payload" and k > PAYLOAD_AFTER else 1
 
 
-def guard_violations(case: str, r: dict) -> list[str]:
-    """Learning trials after the guard's first action that end > 10 % above the best so far."""
-    events = (r.get("guard") or {}).get("events", [])
-    if not events:
-        return []
-    rms, bad = r["rms"], []
-    for k in range(events[0]["trial"] + 1, len(rms)):
+def regressions(case: str, rms: list[list[float]], start: int) -> list[tuple[float, int, int]]:
+    """The trials after ``start`` that end more than 10 % above the best trial so far on a joint:
+    (ratio on the worse joint, trial, best trial so far)."""
+    bad = []
+    for k in range(start + 1, len(rms)):
         first = _first_learning(case, k)
         if k <= first:
             continue
@@ -200,21 +198,62 @@ def guard_violations(case: str, r: dict) -> list[str]:
         worst = max(a / x for a, x in zip(rms[k], rms[bk]))
         if worst > 1.1:
             bad.append((worst, k, bk))
+    return bad
+
+
+def guard_violations(case: str, r: dict) -> list[str]:
+    """Learning trials after the guard's first action that end > 10 % above the best so far."""
+    events = (r.get("guard") or {}).get("events", [])
+    if not events:
+        return []
+    rms, start = r["rms"], events[0]["trial"]
+    bad = regressions(case, rms, start)
     if not bad:
         return []
     worst, k, bk = max(bad)
-    return [f"{case}: {len(bad)} of {len(rms) - 1 - events[0]['trial']} trials after it acted (trial "
-            f"{events[0]['trial']}), worst trial {k} {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} "
+    return [f"{case}: {len(bad)} of {len(rms) - 1 - start} trials after it acted (trial "
+            f"{start}), worst trial {k} {_fmt(rms[k])} vs best so far {_fmt(rms[bk])} "
             f"(trial {bk}, ×{worst:.2f})"]
 
 
-def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
-    """Issue 11's "what it must show", measured."""
+UNGUARDED = ("CT", "Slotine–Li", "ILC")   # the reference rows' controllers: model-based, or a table
+
+
+def unguarded_regressions(results: dict) -> list[str]:
+    """The guard's test applied to controllers that have no guard, from the trial where the guard
+    acted in the same case: CT learns nothing across trials, so its regressions are the case's own
+    trial-to-trial scatter (encoder noise, the plant's state carried over), which no guard removes."""
+    out = []
+    for c in results:
+        events = ((results[c].get(GUARDED) or {}).get("guard") or {}).get("events", [])
+        if not events:
+            continue
+        start, cells = events[0]["trial"], []
+        for name in UNGUARDED:
+            rms = (results[c].get(name) or {}).get("rms") or []
+            if len(rms) > start + 1:
+                cells.append(f"{name} {len(regressions(c, rms, start))}")
+        out.append(f"{c} (from trial {start}, of {len(results[c][GUARDED]['rms']) - 1 - start}): " + ", ".join(cells))
+    return out
+
+
+def ilc_ratios(results: dict, cases: list[str], name: str) -> list[tuple[str, float]]:
+    """Controller ``name``'s trial 10 over lag-matched ILC's, the worse joint, case by case."""
+    out = []
+    for c in cases:
+        r, ilc = results[c].get(name) or {}, results[c]["ILC"]
+        if len(r.get("rms") or []) > 10 and len(ilc.get("rms") or []) > 10:
+            out.append((c, max(a / x for a, x in zip(r["rms"][10], ilc["rms"][10]))))
+    return out
+
+
+def criteria(results: dict, trials: int) -> list[tuple[str, bool | None, str]]:
+    """Issue 11's "what it must show", measured (``None``: a reference row, not a criterion)."""
     out = []
     feasible = [c for c in CASES if "rms" in results[c]["improved NN"] and "rms" in results[c]["PD"]]
-    below, diverge, near_ilc, guard_bad, acted = [], [], [], [], []
+    below, diverge, guard_bad, acted = [], [], [], []
     for c in feasible:
-        imp, pd, ilc = results[c]["improved NN"], results[c]["PD"], results[c]["ILC"]
+        imp, pd = results[c]["improved NN"], results[c]["PD"]
         if imp["faults"] or len(imp["rms"]) <= trials:
             below.append(f"{c}: faulted"); diverge.append(c); continue
         for k in (10, trials):
@@ -224,9 +263,6 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
         why = divergence(c, imp, trials)
         if why:
             diverge.append(f"{c}: {why}")
-        if "rms" in ilc and len(ilc["rms"]) > 10:
-            ratio = max(a / x for a, x in zip(imp["rms"][10], ilc["rms"][10]))
-            near_ilc.append((c, ratio))
         guarded = results[c].get(GUARDED, {})
         if "rms" in guarded:
             if (guarded.get("guard") or {}).get("events"):
@@ -240,12 +276,18 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
     if seeded is not None:
         out.append((f"the same with the network's initial weights drawn from seeds {', '.join(map(str, SEEDS))}",
                     not seeded[1], "; ".join(seeded[1]) or f"none of {seeded[0]} runs diverges"))
+    near_ilc = ilc_ratios(results, feasible, "improved NN")
     within = [c for c, r in near_ilc if r <= 1.5]
     need = math.ceil(2 * len(near_ilc) / 3)
     out.append(("improved NN's trial 10 within 1.5× lag-matched ILC on both joints in ≥ 2/3 of the cases",
                 len(within) >= need,
                 f"{len(within)} of {len(near_ilc)} (need {need}); worse joint's ratio: "
                 + ", ".join(f"{c} {r:.2f}" for c, r in near_ilc)))
+    model_based = {n: ilc_ratios(results, feasible, n) for n in ("CT", "Slotine–Li")}
+    out.append(("(reference, not a criterion) the same bar for the model-based controllers", None,
+                "; ".join(f"{n}: {sum(r <= 1.5 for _, r in rs)} of {len(rs)}, ratio "
+                          f"{min(r for _, r in rs):.1f}-{max(r for _, r in rs):.0f}"
+                          for n, rs in model_based.items() if rs)))
     p, ct = results["paper"]["improved NN"], results["paper"]["CT"]
     if "rms" in p and "rms" in ct and len(p["rms"]) > 10 and len(ct["rms"]) > 10:
         # two bars: the issue's figure for exact computed torque, and this suite's CT (lag-matched,
@@ -259,6 +301,8 @@ def criteria(results: dict, trials: int) -> list[tuple[str, bool, str]]:
                 not guard_bad, "; ".join(guard_bad) or
                 (f"held in all {len(acted)} cases where it acted ({', '.join(acted)})" if acted
                  else "the guard did not act in any case")))
+    out.append(("(reference, not a criterion) the guard's test on controllers without a guard: trials "
+                "more than 10 % above the best so far", None, "; ".join(unguarded_regressions(results)) or "-"))
     return out
 
 
@@ -431,7 +475,10 @@ Replaying the best state (it adapts within the trial, nothing carried) does not 
 back for the same reason.  Where the guard now does what a user needs is a changed plant: with a
 +5 kg payload after trial 5 it used to freeze at the pre-payload state for good (trial 30: 0.686 /
 3.443°); the replay that fails now re-baselines it and learning recovers (trial 30: 0.046 /
-0.034°; without the guard 0.039 / 0.031°).
+0.034°; without the guard 0.039 / 0.031°).  The criteria table's last reference row applies the
+guard's test, from the trial where the guard acted, to the controllers that have no guard: computed
+torque, which learns nothing from trial to trial, fails it in most of the noisy case's trials, as
+does ILC - the bar measures the case's scatter there, not the learning.
 
 Why the network stays 10-700× above ILC at trial 10: ILC learns a feed-forward table with one value
 per tick of the repeated trial (exact for a repeated trajectory: 0.001° by trial 10 on joint 1 in
@@ -441,7 +488,11 @@ every point of the trajectory with 4 hidden nodes and a linear path, and settles
 encoder (σ = 8 counts; 4096 counts), where ILC's table learns the noise too, is it within 1-3× of
 ILC.  Tried and measured (1 to 14 cases, 20-30 trials), none closer: 16 hidden nodes at a quarter
 of the rates, 8 hidden nodes, the linear path at 0.1-4× the output layer's rate, the rate schedule
-1/(1 + k/τ) with τ = 5-80, and the 65 rate sets of the tuning above.
+1/(1 + k/τ) with τ = 5-80, and the 65 rate sets of the tuning above.  Nor does knowing the model
+get there: computed torque with the exact model and Slotine–Li meet the same 1.5× bar in none of
+the cases (the criteria table's first reference row) - a controller whose feed-forward is a
+function of the desired state, however exact, leaves the feedback loop's own tracking error, which
+ILC's per-tick table learns away.
 
 Why lag matching matters: with θ̇d compared directly, every controller in the paper case settles
 at about 0.16° on joint 1 - the floor is the velocity estimate's lag against θ̇d, not the
@@ -469,7 +520,7 @@ def write_doc(results: dict, trials: int, meta: dict, path: Path) -> None:
                  f"{meta['wall_s']:.0f} s wall-clock (2 processes, load average {meta['load']:.1f}), "
                  f"{meta.get('cpu_s', float('nan')):.0f} CPU-s"))
     for name, ok, detail in crit:
-        lines.append(f"| {name} | {'**yes**' if ok else '**no**'} | {detail} |")
+        lines.append(f"| {name} | {'-' if ok is None else '**yes**' if ok else '**no**'} | {detail} |")
     lines.append("")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
@@ -524,7 +575,7 @@ def main() -> int:
           f"{cpu:.0f} CPU-s in the workers, warm-up {warm_s:.0f} s")
     if set(cases) == set(CASES):
         for name, ok, detail in criteria(results, args.trials):
-            print(f"[{'met' if ok else 'NOT met'}] {name}: {detail}")
+            print(f"[{'ref' if ok is None else 'met' if ok else 'NOT met'}] {name}: {detail}")
         if not args.no_doc:
             figure(results, ROOT / "docs" / "figures" / "learning_curves.png")
             write_doc(results, args.trials, meta, ROOT / "docs" / "learning.md")
