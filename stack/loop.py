@@ -281,7 +281,6 @@ class ControlLoop:
         qd, ad, e, u_l, u_n, u_sum, u = self.qd, self.ad, self.e, self.u_l, self.u_n, self.u_sum, self.u
         e_pos, vd_now = e[:n], qd[n:]
         limits, where, budget, volt_limit = sup.limits, sup.where, sup.nn_budget, sup.volt_limit
-        period = self.period_s
         last_t = self._last_time
         tap = self.tap
         fault: Fault | None = None

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 from stack.robot import RobotModel, robot_model_from_config
-from stack.robot.adeptone import inertia_matrix, inverse_inertia  # noqa: F401  (re-exported kernels)
 
 
 class NominalModel:

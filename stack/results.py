@@ -107,7 +107,7 @@ def finish_results(writer: ResultsDir, runner, summary: dict, started_ns: int = 
             writer.adopt(name)
     resolved = {k: v for k, v in cfg.items() if not k.startswith("_")}
     writer.write("config.yaml", lambda fh: fh.write(
-        f"# the resolved config of this run (servostack run config.yaml reproduces it)\n"
+        "# the resolved config of this run (servostack run config.yaml reproduces it)\n"
         + dump_yaml(resolved)))
     carried = writer.carry_files_written_since(started_ns)
     if carried:

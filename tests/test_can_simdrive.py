@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from drivers.can import codec
-from drivers.can.protocol import (ESTOP_ALL_ID, SYNC_ID, STATUS_LIMITED, STATUS_REFUSED, Cause, Command,
-                                  DriveState, WatchdogResult, arbitration_id)
-from drivers.can.simdrive import DriveLimits, DriveThread, SimulatedDrive, serve
+from drivers.can.protocol import (ESTOP_ALL_ID, SYNC_ID, Cause, Command, DriveState, WatchdogResult,
+                                  arbitration_id)
+from drivers.can.simdrive import SimulatedDrive, serve
+from drivers.serving import DriveThread
 from stack.config import load_config
 from stack.errors import BusError
 from stack.servoio import FaultCode

@@ -19,7 +19,8 @@ can = pytest.importorskip("can")
 from canopen.profiles.p402 import BaseNode402  # noqa: E402
 
 from drivers.cia402 import objects as ob  # noqa: E402
-from drivers.cia402.drive import EDS_PATH, DriveThread, EmulatedDrive  # noqa: E402
+from drivers.cia402.drive import EDS_PATH, EmulatedDrive  # noqa: E402
+from drivers.serving import DriveThread  # noqa: E402
 from stack.config import load_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,7 @@ import pytest
 import drivers.comedi.lib as comedi_lib
 from drivers.comedi import create
 from drivers.comedi.convert import from_phys, to_phys
-from drivers.comedi.fake import FakeComedilib, FakeSubdevice, comedi_test_subdevices
+from drivers.comedi.fake import FakeComedilib, comedi_test_subdevices
 from drivers.comedi.lib import Range
 from stack import cli
 from stack.config import load_config

@@ -93,11 +93,11 @@ def test_no_warning_at_or_below_a_tenth_of_a_percent() -> None:
 def test_run_realtime_over_can_runs_the_drive_on_its_own_thread_and_prints_the_figures(
         capsys, monkeypatch, tmp_path: Path) -> None:
     pytest.importorskip("can")
-    from drivers.can import simdrive
+    from drivers.serving import DriveThread
     from stack.cli import main
     started = []
-    real_start = simdrive.DriveThread.start
-    monkeypatch.setattr(simdrive.DriveThread, "start", lambda self: (started.append(self), real_start(self))[1])
+    real_start = DriveThread.start
+    monkeypatch.setattr(DriveThread, "start", lambda self: (started.append(self), real_start(self))[1])
     status = main(["run", "virtual", "--trials", "1", "--out", str(tmp_path), "--realtime", "--quiet",
                    "--set", "output.figures=false", "--set", "trials.lead_in_periods=0",
                    "--set", "trajectory.period_s=0.2", "--set", "trajectory.amplitude_deg=[1, 1]",

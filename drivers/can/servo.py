@@ -45,8 +45,9 @@ from drivers.can.log import CanLog
 from drivers.can.protocol import (DLC, STATUS_FAULT, STATUS_LIMITED, STATUS_REFUSED, STATUS_STATE_MASK,
                                   SYNC_ID, TICK_MODULUS, Cause, Command, DriveState, WatchdogResult,
                                   arbitration_id, fault_code_from_drive)
-from drivers.can.simdrive import DriveThread, SimulatedDrive, drive_from_options
+from drivers.can.simdrive import SimulatedDrive, drive_from_options
 from drivers.dac import DacQuantizer
+from drivers.serving import DriveThread
 from stack.errors import BusError, DriveError
 from stack.servoio import Fault, FaultCode, FaultLatched, Feedback, ServoIO, ServoSpec
 

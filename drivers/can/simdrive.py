@@ -464,25 +464,6 @@ def drive_from_options(robot: dict, bus: can.BusABC, opts: dict, *, wall_clock: 
                           wall_clock=wall_clock, silent_after_s=silent_after_s, limits=limits)
 
 
-class DriveThread:
-    """A :class:`SimulatedDrive` served on its own thread (real-time mode in process)."""
-
-    def __init__(self, drive: SimulatedDrive) -> None:
-        self.drive = drive
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=drive.run, args=(self._stop,), name="simulated-drive",
-                                        daemon=True)
-
-    def start(self) -> None:
-        self.drive.start()
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
-
-
 def serve(cfg: dict, interface: str | None = None, channel: str | None = None, bitrate: int | None = None,
           stop: threading.Event | None = None) -> int:
     """Entry point ``servostack.simulated_drives: can``: run the simulated drive until SIGINT/SIGTERM.

@@ -538,24 +538,6 @@ class EmulatedDrive:
         self.bus.shutdown()
 
 
-class DriveThread:
-    """An :class:`EmulatedDrive` served on its own thread (real-time runs in one process)."""
-
-    def __init__(self, drive: EmulatedDrive) -> None:
-        self.drive = drive
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=drive.run, args=(self._stop,), name="cia402-drive", daemon=True)
-
-    def start(self) -> None:
-        self.drive.start()
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)
-
-
 def drive_from_options(robot: dict, bus: can.BusABC, opts: dict, *, wall_clock: bool) -> EmulatedDrive:
     """The emulated drive the validated ``driver.options`` of the cia402 driver describe."""
     return EmulatedDrive(robot, bus, opts["node_ids"], eds=opts["drive_eds"],

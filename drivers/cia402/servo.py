@@ -40,9 +40,10 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from drivers.can.bus import Frame, open_bus
 from drivers.cia402 import objects as ob
 from drivers.cia402.busload import cyclic_load
-from drivers.cia402.drive import EDS_PATH, DriveThread, EmulatedDrive, drive_from_options
+from drivers.cia402.drive import EDS_PATH, EmulatedDrive, drive_from_options
 from drivers.cia402.network import LockstepNetwork
-from stack.errors import BusError, ConfigError, DriveError
+from drivers.serving import DriveThread
+from stack.errors import ConfigError, DriveError
 from stack.servoio import Fault, FaultCode, Feedback, ServoIO, ServoSpec
 
 S = ob.State
@@ -163,7 +164,7 @@ class Cia402ServoIO(ServoIO):
             self.network = canopen.Network(self.bus)
             self.network.connect()
             if self.drive is not None:
-                self._drive_thread = DriveThread(self.drive)
+                self._drive_thread = DriveThread(self.drive, name="cia402-drive")
                 self._drive_thread.start()
 
     def _check_device(self, joint: int, node: canopen.RemoteNode) -> None:
