@@ -163,6 +163,17 @@ class Vector(Spec):
         return [self.item.validate(v, f"{path}[{i}]", ctx) for i, v in enumerate(value)]
 
 
+class Optional_(Spec):
+    """``null`` or a value of the wrapped spec; the default is ``null``."""
+
+    def __init__(self, inner: Spec, doc: str = "") -> None:
+        super().__init__(None, doc)
+        self.inner = inner
+
+    def validate(self, value: Any, path: str, ctx: dict) -> Any:
+        return None if value is None else self.inner.validate(value, path, ctx)
+
+
 class Any_(Spec):
     """Anything (validated later by its consumer, e.g. a driver's options)."""
 

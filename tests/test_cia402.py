@@ -233,8 +233,13 @@ def _within_a_tick_of_the_trip(summary: dict, axis: object) -> None:
 
 def _torque_free(drive: object) -> None:
     """After the safe stop every axis is in FAULT, QUICK STOP ACTIVE or SWITCH ON DISABLED, with no
-    torque demanded; those that were enabled got a quick stop first."""
+    torque demanded - or, an axis that tripped on the drive's own limits, in FAULT REACTION ACTIVE,
+    braking against its motion (lockstep: the drive's time stops with the master's SYNCs); those that
+    were enabled got a quick stop first."""
     for axis in drive.axes:
+        if axis.state is ob.State.FAULT_REACTION_ACTIVE:
+            assert axis.demand_volts() * axis.omega < 0.0, (axis.demand_volts(), axis.omega)
+            continue
         assert axis.state in (ob.State.FAULT, ob.State.SWITCH_ON_DISABLED, ob.State.QUICK_STOP_ACTIVE), axis.state
         assert axis.demand_volts() == 0.0
     assert any(axis.quick_stops for axis in drive.axes)

@@ -11,23 +11,13 @@ from drivers.can.busload import cyclic_load, require_capacity
 from drivers.can.protocol import MAX_NODE, MIN_NODE, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS
 from drivers.sim.servo import OPTIONS as SIM_OPTIONS, check_plant
 from stack.config import validate_options
-from stack.config import Bool, Mapping, Number, Spec, String, Vector
+from stack.config import Bool, Mapping, Number, Optional_, Spec, String, Vector
+from drivers.drive_limits import LIMIT_OPTIONS, check_options as check_limit_options
 from stack.errors import ConfigError
 
 LOG_SUFFIXES = (".log", ".asc", ".blf")
 MIN_WATCHDOG_S = WATCHDOG_MIN_MS / 1000      # the range SET_WATCHDOG accepts (protocol.py)
 MAX_WATCHDOG_S = WATCHDOG_MAX_MS / 1000
-
-
-class Optional_(Spec):
-    """``null`` or a value of the wrapped spec; the default is ``null``."""
-
-    def __init__(self, inner: Spec, doc: str = "") -> None:
-        super().__init__(None, doc)
-        self.inner = inner
-
-    def validate(self, value: Any, path: str, ctx: dict) -> Any:
-        return None if value is None else self.inner.validate(value, path, ctx)
 
 
 class TickList(Spec):
@@ -51,10 +41,7 @@ def _check(options: dict, path: str) -> None:
     if requested is not None and requested > options["watchdog_max_s"]:
         raise ConfigError(f"expected at most watchdog_max_s = {options['watchdog_max_s']}, got {requested}",
                           f"{path}.watchdog_s")
-    limits = options["drive_position_limits_deg"]
-    for j, (lo, hi) in enumerate(limits or []):
-        if not lo < hi:
-            raise ConfigError(f"expected low < high, got [{lo}, {hi}]", f"{path}.drive_position_limits_deg[{j}]")
+    check_limit_options(options, path)
     log_file = options["log_file"]
     if log_file is not None and not log_file.lower().endswith(LOG_SUFFIXES):
         raise ConfigError(f"expected a file name ending in {', '.join(LOG_SUFFIXES)}, got {log_file!r}",
@@ -86,13 +73,7 @@ OPTIONS = Mapping({
                                doc="the simulated drive's power-on watchdog (0 = off: ENABLE refused)"),
     "drive_volt_limit_V": Optional_(Vector(Number(positive=True), "joints"),
                                     doc="the simulated drive's own voltage limit (null: robot.volt_limit_V)"),
-    "drive_position_limits_deg": Optional_(Vector(Vector(Number(), 2), "joints"),
-                                           doc="the simulated drive's position limits (null: the robot's "
-                                               "joint_limits_deg)"),
-    "drive_velocity_limit_deg_s": Number(450.0, positive=True, doc="the simulated drive's velocity limit"),
-    "drive_brake_decel_deg_s2": Number(300.0, positive=True,
-                                       doc="deceleration the drive's braking envelope assumes (at most what "
-                                           "a quick stop at the voltage limit achieves)"),
+    **LIMIT_OPTIONS,      # drive_position_limits_deg, drive_velocity_limit_deg_s, drive_brake_decel_deg_s2
     "drive_silent_after_s": Optional_(Number(min=0.0),
                                       doc="fault injection: the in-process drive falls silent after this "
                                           "much simulated time"),

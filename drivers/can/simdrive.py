@@ -31,7 +31,6 @@ command, a limit or a SYNC out of sequence -> FAULT (output 0 V), latched until 
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 from typing import Callable
@@ -46,36 +45,14 @@ from drivers.can.protocol import (ANY_LENGTH_COMMANDS, DLC, ESTOP_ALL_ID, MAX_SY
                                   TICK_MODULUS, WATCHDOG_MAX_MS, WATCHDOG_MIN_MS, Cause, Command,
                                   DriveState, WatchdogResult, arbitration_id, status_byte)
 from drivers.dac import DacQuantizer
+from drivers.drive_limits import DriveLimits
 from drivers.serving import serve_until_stopped
 from drivers.sim.plant import plant_for_driver
 from stack.encoder import EncoderDecoder
 from stack.servoio import FaultCode
 
 HEARTBEAT_PERIOD_S = 0.1          # 10 Hz
-QUICK_STOP_GAIN_V_S = 50.0        # braking voltage per rad/s of the drive's own velocity estimate
-QUICK_STOP_END_RAD_S = 0.02       # a quick stop ends (0 V, FAULT stays latched) below this speed
 QUICK_STOP_CODES = frozenset({FaultCode.POSITION_LIMIT, FaultCode.VELOCITY_LIMIT})
-
-
-class DriveLimits:
-    """What the drive enforces on its own, per joint (rad, rad/s, rad/s², D/A counts)."""
-
-    def __init__(self, robot: dict, dac: DacQuantizer, *, volt_limit_V: list[float] | None = None,
-                 position_limits_deg: list[list[float]] | None = None, velocity_limit_deg_s: float = 450.0,
-                 brake_decel_deg_s2: float = 300.0) -> None:
-        n = robot["joints"]
-        volts = np.asarray(volt_limit_V if volt_limit_V is not None else robot["volt_limit_V"], dtype=np.float64)
-        self.volt_limit = volts
-        # the count the controller's own quantizer gives for +-limit (drivers.dac): its saturated
-        # commands are never clipped here, and nothing beyond them is ever put out
-        hi, lo = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-        dac.quantize(volts, hi, np.zeros(n))
-        dac.quantize(-volts, lo, np.zeros(n))
-        self.hi_count, self.lo_count = hi.tolist(), lo.tolist()
-        pos = position_limits_deg if position_limits_deg is not None else robot["kinematics"]["joint_limits_deg"]
-        self.position = np.radians(np.asarray(pos, dtype=np.float64))          # rows: joint, (lo, hi)
-        self.velocity = math.radians(velocity_limit_deg_s)
-        self.decel = math.radians(brake_decel_deg_s2)
 
 
 class SimulatedDrive:
@@ -279,19 +256,13 @@ class SimulatedDrive:
         for joint in range(len(self.node_ids)):
             w = float(self._omega[joint])
             if self.state[joint] is DriveState.ENABLED:
-                stop_at = float(theta[joint]) + w * abs(w) / (2.0 * limits.decel)     # v|v| / 2a
-                lo, hi = limits.position[joint]
-                if not lo <= stop_at <= hi or not lo <= theta[joint] <= hi:
-                    self._trip(joint, FaultCode.POSITION_LIMIT)
-                elif abs(w) > limits.velocity:
-                    self._trip(joint, FaultCode.VELOCITY_LIMIT)
+                code = limits.breach(joint, float(theta[joint]), w)
+                if code is not None:
+                    self._trip(joint, code)
             if self._quick_stop[joint]:
-                if abs(w) < QUICK_STOP_END_RAD_S:
-                    self._quick_stop[joint] = False
-                    self._brake[joint] = 0.0
-                else:
-                    v = limits.volt_limit[joint]
-                    self._brake[joint] = min(v, max(-v, -QUICK_STOP_GAIN_V_S * w))
+                brake = limits.braking_volts(joint, w)
+                self._quick_stop[joint] = brake is not None
+                self._brake[joint] = brake or 0.0
 
     def _step(self) -> None:
         """One period of physics under the held commands; the command watchdog runs on simulated time."""
@@ -454,10 +425,7 @@ def drive_from_options(robot: dict, bus: can.BusABC, opts: dict, *, wall_clock: 
                        silent_after_s: float | None = None) -> SimulatedDrive:
     """The simulated drive configured by validated ``driver.options`` (in process or standalone)."""
     dac = DacQuantizer(robot["dac"]["range_V"], robot["dac"]["bits"])
-    limits = DriveLimits(robot, dac, volt_limit_V=opts["drive_volt_limit_V"],
-                         position_limits_deg=opts["drive_position_limits_deg"],
-                         velocity_limit_deg_s=opts["drive_velocity_limit_deg_s"],
-                         brake_decel_deg_s2=opts["drive_brake_decel_deg_s2"])
+    limits = DriveLimits.from_options(robot, dac, opts, volt_limit_V=opts["drive_volt_limit_V"])
     return SimulatedDrive(robot, bus, opts["node_ids"], substeps=opts["substeps"],
                           noise_counts=opts["noise_counts"], seed=opts["seed"],
                           initial_deg=opts["initial_deg"], watchdog_s=opts["drive_watchdog_s"],

@@ -39,9 +39,11 @@ from canopen.sdo import SdoAbortedError
 from drivers.can.bus import Frame, open_bus
 from drivers.cia402 import objects as ob
 from drivers.cia402.network import ClockedNetwork
+from drivers.drive_limits import DriveLimits
 from drivers.serving import serve_until_stopped
 from drivers.sim.plant import plant_for_driver
 from stack.errors import ConfigError
+from stack.servoio import FaultCode
 
 EDS_PATH = Path(__file__).with_name("servostack_cia402.eds")
 S = ob.State
@@ -50,6 +52,16 @@ PDO_FORMAT = {objectdictionary.INTEGER8: "b", objectdictionary.UNSIGNED8: "B",
               objectdictionary.INTEGER16: "h", objectdictionary.UNSIGNED16: "H",
               objectdictionary.INTEGER32: "i", objectdictionary.UNSIGNED32: "I"}
 ABORT_CANNOT_MAP, ABORT_PDO_LENGTH, ABORT_VALUE_RANGE = 0x06040041, 0x06040042, 0x06090030
+ABORT_DEVICE_STATE = 0x08000022      # "data cannot be transferred ... because of the present device state"
+# what a drive does not let anyone change while its power stage may drive the motor (CiA 402 states
+# OPERATION ENABLED, QUICK STOP ACTIVE, FAULT REACTION ACTIVE): its safety settings, the mode, the
+# PDO layout and the heartbeat watch (a rogue SDO client must not widen its limits mid-run)
+LOCKED_WHILE_ENABLED = frozenset({
+    ob.CONSUMER_HEARTBEAT, ob.ABORT_CONNECTION_OPTION, ob.QUICK_STOP_OPTION, ob.MODES_OF_OPERATION,
+    ob.FOLLOWING_ERROR_WINDOW, ob.FOLLOWING_ERROR_TIMEOUT, ob.MAX_TORQUE, ob.RATED_TORQUE,
+    ob.SOFTWARE_POSITION_LIMIT, ob.COB_ID_SYNC, *range(ob.RPDO_COMM, ob.RPDO_COMM + 4),
+    *range(ob.RPDO_MAP, ob.RPDO_MAP + 4), *range(ob.TPDO_COMM, ob.TPDO_COMM + 4),
+    *range(ob.TPDO_MAP, ob.TPDO_MAP + 4)})
 FAULT_KINDS = ("none", "emcy", "drop_out", "quick_stop", "heartbeat_loss", "silent")
 
 
@@ -111,6 +123,8 @@ class Axis:
         self.position = 0                           # 0x6064, the wrapped encoder counter as INTEGER32
         self.position_unwrapped = 0
         self.velocity = 0
+        self.theta = 0.0                            # the drive's own reading, rad and rad/s
+        self.omega = 0.0
         self.following_s = 0.0
         self.quick_stops = 0
         self.tripped_at_s: float | None = None      # the drive's time of its latest trip (tests, stats)
@@ -148,7 +162,11 @@ class Axis:
                 ob.FOLLOWING_ERROR_ACTUAL: lambda: self.position_unwrapped - self.target_position}
 
     def check_write(self, index: int, subindex: int, data: bytes) -> None:
-        """Refuse what a drive refuses (SDO abort): an unsupported mode, a mapping it cannot do."""
+        """Refuse what a drive refuses (SDO abort): a safety setting while the motor may be driven,
+        an unsupported mode, a mapping it cannot do."""
+        if index in LOCKED_WHILE_ENABLED and self.state in (S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE,
+                                                            S.FAULT_REACTION_ACTIVE):
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
         if index == ob.MODES_OF_OPERATION:
             mode = struct.unpack("<b", data)[0]
             if mode not in (0, ob.MODE_CST):
@@ -287,11 +305,13 @@ class Axis:
         self.quick_stops += 1
         self.state = S.QUICK_STOP_ACTIVE if 5 <= self.quick_stop_option <= 8 else S.SWITCH_ON_DISABLED
 
-    def trip(self, code: int, register: int = ob.ERR_GENERIC | ob.ERR_PROFILE) -> None:
-        """Fault (transitions 13, 14): torque off, the error code latched, an EMCY sent."""
-        if self.state is S.FAULT:
+    def trip(self, code: int, register: int = ob.ERR_GENERIC | ob.ERR_PROFILE, *, brake: bool = False) -> None:
+        """Fault (transitions 13, 14): the error code latched, an EMCY sent, torque off - or, for
+        the drive's own limits (``brake``), FAULT REACTION ACTIVE first: braking to standstill
+        (``drivers.drive_limits``), then FAULT."""
+        if self.state in (S.FAULT, S.FAULT_REACTION_ACTIVE):
             return
-        self.state = S.FAULT
+        self.state = S.FAULT_REACTION_ACTIVE if brake else S.FAULT
         self.error_code = code
         self.tripped_at_s = self.drive.now()
         self.node.emcy.send(code, register)
@@ -334,7 +354,15 @@ class Axis:
                 self.target_position = value
 
     def demand_volts(self) -> float:
-        """The voltage the plant gets over the next period: u = τ/K, τ = clip(0x6071, ±0x6072)‰ · 0x6076."""
+        """The voltage the plant gets over the next period: u = τ/K, τ = clip(0x6071, ±0x6072)‰ · 0x6076;
+        in FAULT REACTION ACTIVE the braking voltage, until the joint stands (then FAULT, 0 V)."""
+        if self.state is S.FAULT_REACTION_ACTIVE:
+            brake = self.drive.limits.braking_volts(self.joint, self.omega)
+            self.torque_actual = 0
+            if brake is None:
+                self.state = S.FAULT                                      # transition 14
+                return 0.0
+            return brake
         if self.state is not S.OPERATION_ENABLED or self.mode != ob.MODE_CST:
             self.torque_actual = 0
             self.limited = False
@@ -347,11 +375,16 @@ class Axis:
         return demand * 1e-3 * self.rated_torque_Nm / self.torque_constant
 
     def supervise(self, period_s: float, now: float) -> None:
-        """After a period: software position limits, the following error, the master's heartbeat."""
+        """After a period: the drive's own limits (braking envelope, velocity: ``drivers.drive_limits``),
+        software position limits 0x607D, the following error, the master's heartbeat."""
         if self.state is S.OPERATION_ENABLED:
             pos = self.position_unwrapped
-            if self.position_min < self.position_max and not self.position_min <= pos <= self.position_max:
-                self.trip(ob.EMCY_REFERENCE_LIMIT)
+            breach = self.drive.limits.breach(self.joint, self.theta, self.omega)
+            if breach is FaultCode.VELOCITY_LIMIT:
+                self.trip(ob.EMCY_VELOCITY, brake=True)
+            elif breach is not None or (self.position_min < self.position_max
+                                        and not self.position_min <= pos <= self.position_max):
+                self.trip(ob.EMCY_REFERENCE_LIMIT, brake=True)
             elif self.following_window != ob.FOLLOWING_ERROR_OFF:
                 if abs(pos - self.target_position) > self.following_window:
                     self.following_s += period_s
@@ -380,6 +413,8 @@ class Axis:
         self.position = counts - (1 << 32) if counts >= 1 << 31 else counts
         self.position_unwrapped = int(math.floor(theta * self.counts_per_rad))
         self.velocity = int(round(omega * self.counts_per_rad))
+        self.theta = self.position_unwrapped / self.counts_per_rad
+        self.omega = self.velocity / self.counts_per_rad
 
     def send_tpdos(self) -> None:
         for pdo in self.tpdos:
@@ -401,11 +436,12 @@ class EmulatedDrive:
                  seed: int = 0, initial_deg: list[float] | None = None, heartbeat_ms: int = 100,
                  wall_clock: bool = False, ignore_writes: list[int] | None = None,
                  fault: str = "none", fault_joint: int = 1, fault_at_s: float = 1.0,
-                 fault_emcy_code: int = 0x2310) -> None:
+                 fault_emcy_code: int = 0x2310, limits: DriveLimits | None = None) -> None:
         if robot["encoder"]["counter_bits"] > 32:
             raise ConfigError("position actual 0x6064 is INTEGER32: counters of up to 32 bits, got "
                               f"{robot['encoder']['counter_bits']}", "robot.encoder.counter_bits")
         self.bus = bus
+        self.limits = limits or DriveLimits(robot)      # enforced whatever the master configures
         self.network = ClockedNetwork(bus)
         self.wall_clock = wall_clock
         self.plant = plant_for_driver(robot, substeps, noise_counts, seed, initial_deg)
@@ -421,6 +457,7 @@ class EmulatedDrive:
             self.axes.append(axis)
             self.network.add_node(axis.node)
         self.network.fast[ob.SYNC_COB_ID] = self.on_sync
+        self.network.on_bad_frame = self._on_bad_frame      # a drive ignores what it cannot decode
         self._volts = np.zeros(len(self.axes))
         self._counts = np.zeros(len(self.axes), dtype=np.int64)
         self._stepping = False
@@ -429,7 +466,7 @@ class EmulatedDrive:
         self.fault_at_ticks = int(round(fault_at_s / self.period_s))
         self.fault_emcy_code = fault_emcy_code
         self.fault_done = False
-        self.counters = {"syncs": 0, "steps": 0, "frames_sent": 0, "send_failures": 0}
+        self.counters = {"syncs": 0, "steps": 0, "frames_sent": 0, "send_failures": 0, "frames_malformed": 0}
 
     # ------------------------------------------------------------------ set-up
 
@@ -461,6 +498,9 @@ class EmulatedDrive:
         for axis in self._watch.get(can_id, ()):
             axis.master_heartbeat_at = now
             axis.master_lost = False
+
+    def _on_bad_frame(self, can_id: int, data: bytes, exc: Exception) -> None:
+        self.counters["frames_malformed"] += 1
 
     def now(self) -> float:
         return time.monotonic() if self.wall_clock else self.plant.time_s
@@ -546,7 +586,8 @@ def drive_from_options(robot: dict, bus: can.BusABC, opts: dict, *, wall_clock: 
                          heartbeat_ms=opts["drive_heartbeat_ms"], wall_clock=wall_clock,
                          ignore_writes=opts["drive_ignore_writes"], fault=opts["drive_fault"],
                          fault_joint=opts["drive_fault_joint"], fault_at_s=opts["drive_fault_at_s"],
-                         fault_emcy_code=opts["drive_fault_emcy_code"])
+                         fault_emcy_code=opts["drive_fault_emcy_code"],
+                         limits=DriveLimits.from_options(robot, None, opts))
 
 
 def serve(cfg: dict, interface: str | None = None, channel: str | None = None, bitrate: int | None = None,

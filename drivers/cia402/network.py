@@ -13,6 +13,7 @@ On a real bus the master uses python-canopen's own ``Network.connect()`` (a noti
 """
 from __future__ import annotations
 
+import struct
 from typing import Callable
 
 import can
@@ -58,6 +59,9 @@ class ClockedNetwork(canopen.Network):
         self.now = 0.0
         self.mute = False                      # fault injection: nothing leaves this network
         self.fast: dict[int, Callable[[bytearray], None]] = {}
+        # a frame its decoder cannot parse (struct.error: too short): handed here; None: raised
+        self.on_bad_frame: Callable[[int, bytes, Exception], None] | None = None
+        self.bad_frames = 0
 
     def send_periodic(self, can_id: int, data: bytes, period: float, remote: bool = False) -> ClockedTask:
         task = ClockedTask(self, can_id, data, period)
@@ -84,10 +88,16 @@ class ClockedNetwork(canopen.Network):
         while msg is not None:
             if not (msg.is_error_frame or msg.is_remote_frame):
                 handler = fast.get(msg.arbitration_id)
-                if handler is not None:
-                    handler(msg.data)
-                else:
-                    notify(msg.arbitration_id, msg.data, msg.timestamp)
+                try:
+                    if handler is not None:
+                        handler(msg.data)
+                    else:
+                        notify(msg.arbitration_id, msg.data, msg.timestamp)
+                except (struct.error, IndexError) as exc:
+                    self.bad_frames += 1
+                    if self.on_bad_frame is None:
+                        raise
+                    self.on_bad_frame(msg.arbitration_id, bytes(msg.data), exc)
             handled += 1
             if handled == limit:
                 break

@@ -140,6 +140,7 @@ EMCY_GENERIC = 0x1000
 EMCY_HEARTBEAT = 0x8130           # life guard / heartbeat error (the master went silent)
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_REFERENCE_LIMIT = 0x8612     # software position limit 0x607D reached
+EMCY_VELOCITY = 0x8400            # velocity speed controller: the drive's own velocity limit
 EMCY_EXTERNAL = 0x9000            # e.g. the drive's own quick-stop / STO input
 
 # error register 0x1001 bits

@@ -4,11 +4,11 @@ in process (``emulated_drive``) or standalone (``servostack drive CONFIG --proto
 """
 from __future__ import annotations
 
-from drivers.can.options import Optional_
+from drivers.drive_limits import LIMIT_OPTIONS, check_options as check_limit_options
 from drivers.sim.servo import OPTIONS as SIM_OPTIONS
 from typing import Any
 
-from stack.config import Bool, Choice, Mapping, Number, Spec, String, Vector, validate_options
+from stack.config import Bool, Choice, Mapping, Number, Optional_, Spec, String, Vector, validate_options
 from stack.errors import ConfigError
 
 FAULT_KINDS = ["none", "emcy", "drop_out", "quick_stop", "heartbeat_loss", "silent"]
@@ -24,6 +24,7 @@ def _check(options: dict, path: str) -> None:
     if options["heartbeat_timeout_s"] * 1000 <= options["heartbeat_ms"]:
         raise ConfigError(f"expected more than heartbeat_ms = {options['heartbeat_ms']} ms, got "
                           f"{options['heartbeat_timeout_s']:g} s", f"{path}.heartbeat_timeout_s")
+    check_limit_options(options, path)
     limits = options["position_limit_counts"]
     if limits is not None:
         for j, (lo, hi) in enumerate(limits):
@@ -85,6 +86,7 @@ OPTIONS = Mapping({
                                         doc="emulated motors' 0x6076 (null: K · volt_limit_V / 2)"),
     "drive_heartbeat_ms": Number(100, integer=True, min=0, max=65535, doc="emulated drive's power-on 0x1017"),
     "drive_ignore_writes": Indices([], doc="fault injection: objects whose SDO writes do not stick"),
+    **LIMIT_OPTIONS,      # drive_position_limits_deg, drive_velocity_limit_deg_s, drive_brake_decel_deg_s2
     "drive_fault": Choice(FAULT_KINDS, "none", doc="fault injection in the emulated drive"),
     "drive_fault_joint": Number(1, integer=True, min=1, max=16),
     "drive_fault_at_s": Number(1.0, min=0.0, doc="simulated time of the injected fault"),

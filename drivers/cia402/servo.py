@@ -103,8 +103,9 @@ class Cia402ServoIO(ServoIO):
         self._cyclic = False
         self._refused: list[str] = []
         self._reset_session()
-        self.counters = {"syncs": 0, "tpdos": 0, "tpdos_missed": 0, "emcy": 0, "heartbeats": 0,
-                         "sdo_writes_verified": 0, "send_failures": 0}
+        self.counters = {"syncs": 0, "tpdos": 0, "tpdos_missed": 0, "tpdos_extra": 0, "tpdos_malformed": 0,
+                         "foreign_frames": 0, "emcy": 0, "heartbeats": 0, "sdo_writes_verified": 0,
+                         "send_failures": 0}
 
     def _reset_session(self) -> None:
         n = self.spec.joints
@@ -158,6 +159,7 @@ class Cia402ServoIO(ServoIO):
                 raise
         if self.lockstep:
             self.network = LockstepNetwork(self.bus, self.drive.service)
+            self.network.on_bad_frame = self._on_bad_frame
             self.drive.start()
             self.network.pump()
         else:
@@ -301,12 +303,19 @@ class Cia402ServoIO(ServoIO):
                     f"{'enabled' if pdo.enabled else 'disabled'}, map "
                     f"{[f'0x{i:04X}:{s:02X}/{b}' for i, s, b in got]}; wanted COB-ID 0x{cob_id:X}, type "
                     f"{trans_type}, map {[f'0x{i:04X}:{s:02X}/{b}' for i, s, b in entries]}")
+        # what only this master sends - SYNC, this node's RPDO - heard on the bus is another sender's
+        # (a bus does not hand a node its own frames back: python-can's receive_own_messages is off)
+        foreign = {ob.SYNC_COB_ID: "SYNC", node.rpdo[1].cob_id: f"RPDO1 of node {id_}"}
         if self.lockstep:           # the hot path: straight from the poll, not through the PdoMap
             self.network.fast[node.tpdo[1].cob_id] = lambda data, j=joint: self._on_tpdo1(j, data)
             self.network.fast[node.tpdo[2].cob_id] = lambda data, j=joint: self._on_tpdo2(j, data)
+            for cob_id, what in foreign.items():
+                self.network.fast[cob_id] = lambda data, c=cob_id, w=what: self._on_foreign(w, c)
         else:
             node.tpdo[1].add_callback(lambda pdo, j=joint: self._on_tpdo1(j, pdo.data))
             node.tpdo[2].add_callback(lambda pdo, j=joint: self._on_tpdo2(j, pdo.data))
+            for cob_id, what in foreign.items():
+                self.network.subscribe(cob_id, lambda c, data, ts, w=what: self._on_foreign(w, c))
 
     def _start_master_heartbeat(self) -> None:
         if self.lockstep:
@@ -475,19 +484,52 @@ class Cia402ServoIO(ServoIO):
     # ------------------------------------------------------------------ callbacks (notifier thread or pump)
 
     def _on_tpdo1(self, joint: int, data: bytearray) -> None:
-        word, position = TPDO1_CODEC.unpack_from(data)
-        self.statusword[joint] = word
-        self.position[joint] = position
-        self.counters["tpdos"] += 1
+        if not self._pdo_length_ok(joint, "TPDO1", TPDO1_CODEC.size, data):
+            return
         with self._lock:
-            if self._got_tick[joint] != self._tick:
-                self._got_tick[joint] = self._tick
-                self._pending -= 1
-                if self._pending <= 0:
-                    self._arrived.set()
+            if self._got_tick[joint] == self._tick:
+                # a second TPDO1 for one SYNC: someone else sends with the drive's COB-ID (spoofed
+                # feedback).  Lockstep has no late frames, so it is a fault; on the wall clock a late
+                # answer to the previous SYNC looks the same, so it is counted
+                self.counters["tpdos_extra"] += 1
+                if self.lockstep:
+                    self._latch(Fault(FaultCode.PROTOCOL, joint, f"two TPDO1 from node {self.nodes[joint].id} "
+                                                                 f"for one SYNC: another sender uses its COB-ID"))
+                return
+            word, position = TPDO1_CODEC.unpack_from(data)
+            self.statusword[joint] = word
+            self.position[joint] = position
+            self.counters["tpdos"] += 1
+            self._got_tick[joint] = self._tick
+            self._pending -= 1
+            if self._pending <= 0:
+                self._arrived.set()
 
     def _on_tpdo2(self, joint: int, data: bytearray) -> None:
-        (self.velocity_actual[joint],) = TPDO2_CODEC.unpack_from(data)
+        if self._pdo_length_ok(joint, "TPDO2", TPDO2_CODEC.size, data):
+            (self.velocity_actual[joint],) = TPDO2_CODEC.unpack_from(data)
+
+    def _pdo_length_ok(self, joint: int, name: str, size: int, data: bytearray) -> bool:
+        """A PDO shorter than its mapping cannot be decoded: PROTOCOL fault, naming the node and the
+        bytes; a longer one is decoded from its mapped bytes and counted (CiA 301 EMCY 0x8220 case)."""
+        if len(data) == size:
+            return True
+        self.counters["tpdos_malformed"] += 1
+        if len(data) > size:
+            return True
+        self._latch(Fault(FaultCode.PROTOCOL, joint, f"{name} from node {self.nodes[joint].id} has {len(data)} "
+                                                     f"bytes ({bytes(data).hex(' ') or 'none'}), its mapping {size}"))
+        return False
+
+    def _on_foreign(self, what: str, can_id: int) -> None:
+        self.counters["foreign_frames"] += 1
+        self._latch(Fault(FaultCode.PROTOCOL, None, f"a {what} (0x{can_id:03X}) from another sender on the bus: "
+                                                    "a second master or a rogue node"))
+
+    def _on_bad_frame(self, can_id: int, data: bytes, exc: Exception) -> None:
+        """A frame python-canopen could not decode (a short EMCY, an empty heartbeat): PROTOCOL."""
+        self._latch(Fault(FaultCode.PROTOCOL, None, f"malformed frame 0x{can_id:03X} ({len(data)} bytes: "
+                                                    f"{bytes(data).hex(' ') or 'none'}): {exc}"))
 
     def _on_emcy(self, joint: int, emcy: canopen.emcy.EmcyError) -> None:
         self.counters["emcy"] += 1
