@@ -339,3 +339,78 @@ def test_a_late_disable_answer_is_not_taken_as_the_answer_to_enable(channel: str
         assert io.drive.state == [DriveState.ENABLED] * 2
         ticks, fault = run(io, 20)
     assert fault is None
+
+
+def test_lost_commands_are_counted_and_three_in_a_row_are_a_bus_fault(channel: str) -> None:
+    """The drive's CommandFresh bit says whether this tick's COMMAND arrived: every other one lost is
+    counted (the drive holds the previous voltage one tick), ``missed_ticks_fault`` in a row - the
+    drive holding an old voltage that long - stops the run before its own watchdog would."""
+    for every, expect_fault in ((2, False), (20, True)):
+        io = create(ROBOT, channel=f"{channel}-{every}")
+        with io:
+            io.enable()
+            real_send = io.bus.send
+            sent = itertools.count()
+
+            def lossy(msg: can.Message, timeout: float | None = None) -> None:
+                is_command = msg.arbitration_id & 0x1F == Command.COMMAND and msg.arbitration_id >> 5 == 1
+                if is_command and io._tick >= 50 and next(sent) % every:
+                    return                                          # lost on the wire
+                real_send(msg, timeout)
+            io.bus.send = lossy
+            ticks, fault = run(io, 200)
+            lost = io.stats()["commands_lost"]
+        if expect_fault:
+            assert fault is not None and fault.code is FaultCode.BUS and fault.joint == 0, fault
+            assert "no COMMAND for 3 ticks" in fault.detail and lost == 3
+        else:
+            assert fault is None and 70 <= lost <= 76, (fault, lost)     # about half of 150 ticks
+
+
+def test_feedback_with_the_fault_bit_set_is_a_fault_even_in_state_enabled(channel: str, rogue) -> None:
+    io = create(ROBOT, channel=channel)
+    with io:
+        io.enable()
+        io.drive.before_feedback = None
+        real = io.drive._send
+
+        def fault_bit(msg: can.Message) -> None:
+            if msg.arbitration_id == arbitration_id(1, Command.FEEDBACK) and io.drive.plant.ticks >= 50:
+                msg.data[6] |= 0x08                                    # Fault, state still ENABLED
+            real(msg)
+        io.drive._send = fault_bit
+        ticks, fault = run(io, 100)
+    assert fault is not None and fault.joint == 0 and ticks <= DETECT_TICKS, fault
+
+
+def test_a_refused_get_watchdog_is_a_drive_error_that_names_it(channel: str, rogue) -> None:
+    """watchdog_s null: the drive's watchdog is read (GET_WATCHDOG); an answer with Result not OK
+    refuses enable with a DriveError naming the request (was a TypeError formatting None)."""
+    io = create(ROBOT, channel=channel, watchdog_s=None)
+    with io:
+        real_send = io.bus.send
+
+        def send_with_rogue(msg: can.Message, timeout: float | None = None) -> None:
+            if msg.arbitration_id & 0x1F == Command.GET_WATCHDOG:          # answered first, this Seq
+                send(rogue, Command.WATCHDOG, msg.arbitration_id >> 5, WatchdogMs=50, Seq=msg.data[0], Result=2)
+            real_send(msg, timeout)
+        io.bus.send = send_with_rogue
+        with pytest.raises(DriveError, match="refused GET_WATCHDOG"):
+            io.enable()
+
+
+def test_a_backlog_of_foreign_frames_does_not_stall_a_read_far_past_its_deadline(channel: str, rogue) -> None:
+    """20,000 frames of another node queued ahead of this tick's FEEDBACK: the read stops at its
+    deadline (the joint stale this tick) instead of working through the whole backlog first."""
+    io = create(ROBOT, channel=channel)
+    with io:
+        io.enable()
+        run(io, 5)
+        io.read()
+        for _ in range(20_000):                        # another node's traffic, queued for this bus
+            rogue.send(can.Message(arbitration_id=0x503, data=b"\0" * 8, is_extended_id=False))
+        io.write(np.zeros(2))                          # this tick's FEEDBACK lands behind them
+        fb = io.read()
+        left = io.bus.recv(0.0) is not None
+    assert left, "the whole backlog was handled in one read"
+    assert fb.fresh is not None and not any(fb.fresh), fb.fresh

@@ -42,7 +42,7 @@ from drivers.can import codec
 from drivers.can.bus import Frame, open_bus
 from drivers.can.busload import cyclic_load
 from drivers.can.log import CanLog
-from drivers.can.protocol import (DLC, STATUS_FAULT, STATUS_LIMITED, STATUS_REFUSED, STATUS_STATE_MASK,
+from drivers.can.protocol import (DLC, STATUS_FAULT, STATUS_FRESH, STATUS_LIMITED, STATUS_REFUSED, STATUS_STATE_MASK,
                                   SYNC_ID, TICK_MODULUS, Cause, Command, DriveState, WatchdogResult,
                                   arbitration_id, fault_code_from_drive)
 from drivers.can.simdrive import SimulatedDrive, drive_from_options
@@ -63,6 +63,7 @@ _DISABLE_ANSWERS = (Cause.DISABLE, Cause.DISABLE_REFUSED)
 _CLEAR_FAULT_ANSWERS = (Cause.CLEAR_FAULT,)
 _FOREIGN_COMMANDS = (Command.COMMAND, Command.ENABLE, Command.DISABLE, Command.SET_WATCHDOG,
                      Command.CLEAR_FAULT)
+_FLOOD_FRAMES = 64            # frames in one read beyond which the bus counts as flooded
 
 
 class CanServoIO(ServoIO):
@@ -111,7 +112,7 @@ class CanServoIO(ServoIO):
                          "frames_duplicate": 0, "frames_unknown": 0, "frames_malformed": 0,
                          "frames_foreign": 0, "frames_stale_reply": 0, "foreign_sync": 0,
                          "foreign_commands": 0, "error_frames": 0, "send_retries": 0, "send_failures": 0,
-                         "heartbeats": 0}
+                         "heartbeats": 0, "commands_lost": 0}
 
     # ------------------------------------------------------------------ life cycle
 
@@ -150,6 +151,7 @@ class CanServoIO(ServoIO):
         self._drive_fault = [FaultCode.NONE] * n
         self._drive_owner = [0] * n
         self._got_tick = [-1] * n                 # the tick each joint's feedback last answered
+        self._commands_missed = [0] * n           # consecutive FEEDBACKs without CommandFresh
         self._seen = [[-1] * _SEEN for _ in range(n)]
         self._tick = 0
         self._enable_tick = 0
@@ -282,7 +284,8 @@ class CanServoIO(ServoIO):
             answer = self._answers[joint]
             ms = answer["WatchdogMs"]
             if answer["Result"] != WatchdogResult.OK:
-                raise DriveError(f"drive node {node} refused SET_WATCHDOG {int(round(requested * 1000))} ms "
+                asked = f"SET_WATCHDOG {int(round(requested * 1000))} ms" if requested is not None else "GET_WATCHDOG"
+                raise DriveError(f"drive node {node} refused {asked} "
                                  f"({WatchdogResult(answer['Result']).name.lower()}); refusing to enable")
             if ms == 0:
                 raise DriveError(f"drive node {node} has its command watchdog off; refusing to enable "
@@ -382,6 +385,7 @@ class CanServoIO(ServoIO):
         if self._pending:
             deadline = time.perf_counter() + self._feedback_timeout_s
             recv, handle = self.bus.recv, self._handle
+            handled = 0
             while self._pending:
                 msg = recv(0.0)
                 if msg is None:
@@ -392,6 +396,11 @@ class CanServoIO(ServoIO):
                     if msg is None:
                         break
                 handle(msg)
+                handled += 1
+                # a bus flooded with other frames: past the deadline the read gives up (not for a
+                # few frames, so that a lockstep run stays deterministic on a preempted machine)
+                if handled > _FLOOD_FRAMES and time.perf_counter() > deadline:
+                    break
         self._resolved_tick = tick
         if self._pending:
             fresh = self._fresh
@@ -400,12 +409,14 @@ class CanServoIO(ServoIO):
                 if not fresh[joint]:
                     self.counters["frames_lost"] += 1        # counts held, joint not fresh
 
-    def _drain(self) -> None:
+    def _drain(self, limit: int = 4 * _FLOOD_FRAMES) -> None:
+        """Handle what is queued, at most ``limit`` frames (a flooded bus cannot stall a tick)."""
         recv = self.bus.recv
-        msg = recv(0.0)
-        while msg is not None:
-            self._handle(msg)
+        for _ in range(limit):
             msg = recv(0.0)
+            if msg is None:
+                return
+            self._handle(msg)
 
     def _write(self, volts: np.ndarray) -> None:
         # volts are finite and clipped by ServoIO.write (0 V when disabled or faulted)
@@ -489,9 +500,11 @@ class CanServoIO(ServoIO):
             self._got_tick[joint] = self._tick
             self._pending -= 1
             self._feedback.counts[joint] = raw_counts
-            if self.enabled and (state != DriveState.ENABLED or status & (STATUS_LIMITED | STATUS_REFUSED)) \
-                    and self._tick > self._enable_tick:
-                self._drive_says(joint, state, status)
+            if self.enabled and self._tick > self._enable_tick:
+                if state != DriveState.ENABLED or status & (STATUS_FAULT | STATUS_LIMITED | STATUS_REFUSED):
+                    self._drive_says(joint, state, status)
+                elif self._tick > self._enable_tick + 1:
+                    self._command_fresh(joint, bool(status & STATUS_FRESH))
         elif kind == _HEARTBEAT:
             if len(data) != DLC[Command.HEARTBEAT]:
                 counters["frames_malformed"] += 1
@@ -554,6 +567,19 @@ class CanServoIO(ServoIO):
         parts.setdefault(kind, fields)
         if len(parts) == 2:
             self._answers.setdefault(joint, (parts[_CONFIG], parts[_DAC_CONFIG]))
+
+    def _command_fresh(self, joint: int, fresh: bool) -> None:
+        """The drive's CommandFresh bit: did this tick's COMMAND reach it?  Each miss is counted
+        (``commands_lost``); ``missed_ticks_fault`` in a row - the drive holding an old voltage that
+        long - is a BUS fault (the drive's own watchdog trips only after ``watchdog_s``)."""
+        if fresh:
+            self._commands_missed[joint] = 0
+            return
+        self.counters["commands_lost"] += 1
+        self._commands_missed[joint] += 1
+        if self._commands_missed[joint] >= self.stale_ticks_fault:
+            self._fault(Fault(FaultCode.BUS, joint, f"drive node {self.node_ids[joint]} got no COMMAND for "
+                                                    f"{self._commands_missed[joint]} ticks in a row (lost on the bus?)"))
 
     def _drive_says(self, joint: int, state: int, status: int) -> None:
         """The drive's own word while this controller has it enabled."""
