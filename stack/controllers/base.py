@@ -146,8 +146,10 @@ class Controller(abc.ABC):
         self._load_state(state)
 
     def learned_norm(self) -> float:
-        """Euclidean norm of the learned state (the network's weight norm ‖[W, V]‖)."""
-        return float(math.sqrt(sum(float(np.sum(np.square(v))) for v in self._state().values())))
+        """Euclidean norm of the learned state (the network's weight norm ‖[W, V]‖); inf for a state
+        that overflowed (the fault that stopped learning says so; no warning on top)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return float(math.sqrt(sum(float(np.sum(np.square(v))) for v in self._state().values())))
 
     def scale_learning_rate(self, factor: float) -> None:
         """Multiply every learning rate by ``factor`` (the regression guard lowers it)."""
