@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from stack.cli_tools import number_in, numbers_in
 from stack.errors import ConfigError, DriveError, ServostackError
 from stack.inputs import invocation
 from stack.servoio import Fault, FaultCode
@@ -88,14 +89,17 @@ def _parser() -> argparse.ArgumentParser:
         q.add_argument("config")
         q.add_argument("--driver")
         q.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE")
-        q.add_argument("--positions", type=_floats, metavar="DEG,DEG,...", help="joint positions to test at")
+        q.add_argument("--positions", type=numbers_in(-360.0, 360.0), metavar="DEG,DEG,...", help="joint positions to test at")
     dz.add_argument("--out", metavar="FILE.yaml", help="write a YAML fragment a config can extend")
-    dz.add_argument("--ramp", type=float, default=0.2, metavar="V_PER_S", help="ramp rate (default 0.2 V/s)")
+    dz.add_argument("--ramp", type=number_in(0.0, 100.0, low_open=True), default=0.2, metavar="V_PER_S",
+                    help="ramp rate (default 0.2 V/s; at most 100)")
     dz.add_argument("--repeats", type=int, default=3)
     dz.add_argument("--no-band-test", action="store_true", help="skip the moving band test")
     fr.add_argument("--out", metavar="FILE.json", help="write the fit as JSON")
-    fr.add_argument("--speeds", type=_floats, metavar="RAD_S,...", default=None)
-    fr.add_argument("--distance", type=float, default=30.0, metavar="DEG")
+    fr.add_argument("--speeds", type=numbers_in(0.0, 50.0, low_open=True), metavar="RAD_S,...", default=None,
+                    help="test speeds, each above 0 and at most 50 rad/s")
+    fr.add_argument("--distance", type=number_in(0.0, 720.0, low_open=True), default=30.0, metavar="DEG",
+                    help="travel per test (above 0, at most 720 deg)")
     from stack.sweep import add_parser as add_sweep
     COMMANDS["sweep"] = add_sweep(sub)   # servostack sweep (stack.sweep)
     from stack.tune import add_parser as add_tune
@@ -103,13 +107,6 @@ def _parser() -> argparse.ArgumentParser:
     from stack.cli_tools import install
     COMMANDS.update(install(p, sub))     # --version, -v, --log-level, --json; configs, drivers, plot
     return p
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _load(args: argparse.Namespace) -> dict:
@@ -286,6 +283,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from stack import identify
 
     cfg = _load(args)
+    if args.out:                          # checked before the drive moves, not after the experiment
+        from stack.atomic import check_writable_file
+        check_writable_file(args.out, "--out")
     io = create_driver(cfg["driver"]["name"], cfg["robot"], dict(cfg["driver"]["options"]))
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     try:
@@ -304,7 +304,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         if args.what == "deadzone":
             identify.write_fragment(result, Path(args.out), source=args.config)
         else:
-            Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+            from stack.atomic import write_text_atomic
+            write_text_atomic(args.out, lambda fh: fh.write(json.dumps(result, indent=1, default=str)))
         print(f"written to {args.out}", file=sys.stderr)
     return EXIT_OK
 

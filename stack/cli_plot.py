@@ -47,6 +47,8 @@ def plot(results: list[str | Path], trials: str | None = None, formats: str = "p
     if comparing and len(set(names)) < len(names):          # same folder name in different places
         names = [str(f.path) for f in folders]
     dest = Path(out) if out else (Path("comparison") if comparing else folders[0].path)
+    if dest.exists() and not dest.is_dir():
+        raise ConfigError(f"{dest} exists and is not a directory", "--out")
     data = []
     for name, f in zip(names, folders):
         pick = figures.parse_trials(trials, f.trial_numbers) or figures.default_trials(f.trial_numbers, comparing)

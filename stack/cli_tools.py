@@ -20,6 +20,37 @@ from stack import logs
 log = logging.getLogger(__name__)
 
 
+def number_in(low: float, high: float, *, integer: bool = False,
+              low_open: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite number in [low, high] (``low_open``: above ``low``); argparse
+    turns its error into one line and exit 2."""
+    def parse(text: str) -> float:
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if integer else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not (value > low if low_open else value >= low) or not value <= high:
+            shown = (lambda x: str(x)) if integer else (lambda x: f"{x:g}")
+            raise argparse.ArgumentTypeError(f"expected {'more than' if low_open else 'at least'} {shown(low)} "
+                                             f"and at most {shown(high)}, got {text}")
+        return value
+    return parse
+
+
+def numbers_in(low: float, high: float, *, low_open: bool = False) -> Callable[[str], list[float]]:
+    """An argparse type: comma-separated numbers, each as :func:`number_in` checks it."""
+    one = number_in(low, high, low_open=low_open)
+
+    def parse(text: str) -> list[float]:
+        values = [one(x) for x in text.split(",") if x.strip()]
+        if not values:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+        return values
+    return parse
+
+
+
 def version() -> str:
     try:
         return metadata.version("servostack")

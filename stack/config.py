@@ -378,6 +378,8 @@ def load_config(path: str | os.PathLike, overrides: list[str] | None = None, *,
     resolve_driver(cfg, robot_given=isinstance(raw, dict) and "robot" in raw)
     limits.check_run_memory(cfg)
     cfg["_source"] = str(Path(path))
+    from stack.trajectory import check_trajectory
+    check_trajectory(cfg)       # what only the trajectory itself shows (a CSV file, multi-sine weights)
     return cfg
 
 

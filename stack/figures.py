@@ -26,6 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from stack import limits
 from stack.errors import ConfigError, ServostackError
 
 log = logging.getLogger(__name__)
@@ -79,7 +80,15 @@ def read_trial_csv(path: Path, trial: int, learning: bool, run: str = "") -> Tri
     if not header or header[0] != "t_s" or (len(header) - 1) % len(SIGNALS):
         raise ConfigError(f"{path}: not a servostack trial file (header {','.join(header[:3])}...)", "RESULTS")
     joints = (len(header) - 1) // len(SIGNALS)
-    table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        table = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:                   # truncated, a ragged row, a cell that is no number
+        raise ConfigError(f"{path}: damaged trial file ({limits.clip(str(exc), 100)})", "RESULTS") from None
+    if table.size == 0:
+        table = np.zeros((0, len(header)))          # a trial stopped before its first tick
+    elif table.shape[1] != len(header):
+        raise ConfigError(f"{path}: damaged trial file ({table.shape[0]} rows of {table.shape[1]} columns, "
+                          f"the header has {len(header)})", "RESULTS")
     return _split(table, joints, trial, learning, run)
 
 

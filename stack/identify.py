@@ -725,5 +725,6 @@ def write_fragment(result: dict, path: str | Path, *, source: str = "") -> Path:
         lines.append(f"# joint {j + 1}: " + "; ".join(parts))
     text = "\n".join(lines) + "\n" + yaml.safe_dump(fragment, default_flow_style=None, sort_keys=False)
     out = Path(path)
-    out.write_text(text, encoding="utf-8")
+    from stack.atomic import write_text_atomic
+    write_text_atomic(out, lambda fh: fh.write(text))      # the old fragment or the new, never half
     return out

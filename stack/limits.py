@@ -30,6 +30,7 @@ MAX_EXTENDS_DEPTH = 16              # a chain of ``extends:``
 MAX_INT_DIGITS = 30                 # digits of an integer literal (YAML and JSON)
 MAX_STRING_CHARS = 4096             # one string value or key
 MEMORY_CAP_BYTES = 1 << 30          # buffers a run may allocate: 1 GiB
+MAX_CSV_BYTES = 64 << 20            # a trajectory CSV file: 64 MiB
 
 _repr = reprlib.Repr()
 _repr.maxlevel, _repr.maxdict, _repr.maxlist, _repr.maxtuple = 2, 4, 4, 4
@@ -107,18 +108,21 @@ def read_bounded(path: str | os.PathLike, key: str, cap: int, what: str = "file"
         os.close(fd)
 
 
-def run_buffer_bytes(cfg: dict, trials: int, realtime: bool) -> tuple[int, int]:
+def run_buffer_bytes(cfg: dict, trials: int, realtime: bool,
+                     trajectory_period_s: float | None = None) -> tuple[int, int]:
     """(ticks per trial, bytes of the largest buffers a run allocates), estimated from the config.
 
     Per trial: the desired trajectory (position, velocity, acceleration: 3 n columns), the recorded
     time series (1 + 7 n columns), and at most three kept for the figures (trial 0, 1 and the last);
     the lead-in; a real-time run's pacer holds one lateness figure per tick of the whole run.
+    ``trajectory_period_s``: the trajectory's own period where a file sets it (a CSV).
     """
     n = cfg["robot"]["joints"]
     period = cfg["robot"]["period_s"]
-    trial_s = cfg["trials"]["periods_per_trial"] * cfg["trajectory"]["period_s"]
+    traj_period = cfg["trajectory"]["period_s"] if trajectory_period_s is None else trajectory_period_s
+    trial_s = cfg["trials"]["periods_per_trial"] * traj_period
     ticks = trial_s / period
-    lead = cfg["trials"]["lead_in_periods"] * cfg["trajectory"]["period_s"] / period
+    lead = cfg["trials"]["lead_in_periods"] * traj_period / period
     row = 8 * ((1 + 7 * n) + 3 * n)
     total = row * (ticks * 4 + lead)
     if realtime:
@@ -131,21 +135,24 @@ def _mib(b: float) -> str:
 
 
 def check_run_memory(cfg: dict, trials: int | None = None, realtime: bool = False,
-                     trials_key: str = "trials.count") -> None:
-    """Refuse (ConfigError, exit 2) a run whose buffers would exceed :data:`MEMORY_CAP_BYTES`."""
+                     trials_key: str = "trials.count", trajectory_period_s: float | None = None,
+                     trajectory_key: str = "trajectory.period_s") -> None:
+    """Refuse (ConfigError, exit 2) a run whose buffers would exceed :data:`MEMORY_CAP_BYTES`
+    (``trajectory_period_s``, ``trajectory_key``: a period a trajectory file sets, and that file's key)."""
     count = cfg["trials"]["count"] if trials is None else trials
-    ticks, total = run_buffer_bytes(cfg, count, realtime)
+    ticks, total = run_buffer_bytes(cfg, count, realtime, trajectory_period_s)
     if total <= MEMORY_CAP_BYTES:
         return
-    per_trial, _ = run_buffer_bytes(cfg, 0, False)
+    per_trial, _ = run_buffer_bytes(cfg, 0, False, trajectory_period_s)
     if realtime and per_trial <= MEMORY_CAP_BYTES / 2:
         key, why = trials_key, f"{count} trials in real time"
     else:   # blame the factor of ticks per trial that is furthest from its default
         ratios = {"robot.period_s": 0.001 / cfg["robot"]["period_s"],
-                  "trajectory.period_s": cfg["trajectory"]["period_s"] / 2.0,
+                  trajectory_key: (cfg["trajectory"]["period_s"] if trajectory_period_s is None
+                                   else trajectory_period_s) / 2.0,
                   "trials.periods_per_trial": float(cfg["trials"]["periods_per_trial"]),
                   "trials.lead_in_periods": float(cfg["trials"]["lead_in_periods"]) / 4}
         key = max(ratios, key=ratios.get)
-        why = (f"{ticks:.3g} ticks per trial (trials.periods_per_trial x trajectory.period_s / "
-               f"robot.period_s)")
+        period = "trajectory.period_s" if trajectory_period_s is None else f"the file's period {trajectory_period_s:.3g} s"
+        why = f"{ticks:.3g} ticks per trial (trials.periods_per_trial x {period} / robot.period_s)"
     raise ConfigError(f"{why} need {_mib(total)} of buffers, over the {_mib(MEMORY_CAP_BYTES)} cap", key)

@@ -43,12 +43,20 @@ _OLD_SET_FILE = re.compile(r"(summary\.json|config\.yaml|weights\.json|controlle
 _RENAME_EXCHANGE = 2
 
 
+_NAME_MAX = 255                  # bytes of one file name (Linux, macOS)
+_SIBLING_EXTRA = len(".") + len(".partial-") + 10 + 1 + 8 + 1   # the partial sibling's additions (pid, tag)
+
+
 def validate_out(path: Path, key: str = "--out") -> Path:
     """The absolute results folder, checked before anything runs (ConfigError naming ``key``)."""
     out = Path(os.path.abspath(path))
     shown = limits.show_path(path)
     if out.parent == out:
         raise ConfigError(f"refusing to use the root directory as a results folder: {shown}", key)
+    if len(os.fsencode(out.name)) + _SIBLING_EXTRA > _NAME_MAX:
+        raise ConfigError(f"the folder name is {len(os.fsencode(out.name))} bytes; at most "
+                          f"{_NAME_MAX - _SIBLING_EXTRA} (its partial sibling .<name>.partial-<pid>-<tag> must "
+                          f"fit the file system's {_NAME_MAX})", key)
     try:
         st = os.lstat(out)
     except FileNotFoundError:

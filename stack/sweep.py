@@ -39,6 +39,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from stack.cli_tools import number_in
 from stack.errors import ConfigError
 
 METRICS = ("rms_position_error_deg", "max_position_error_deg", "rms_velocity_error_deg_s",
@@ -329,7 +330,8 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     sw.add_argument("--grid", action="append", default=[], metavar="dotted.key=V1,V2,...",
                     help="a key and its values (repeat for more keys: the cartesian product)")
     sw.add_argument("--random", type=int, metavar="N", help="N points drawn from the grid (without replacement)")
-    sw.add_argument("--seed", type=int, default=0, help="seed of --random (default 0)")
+    sw.add_argument("--seed", type=number_in(0, 2**63 - 1, integer=True), default=0,
+                    help="seed of --random (default 0)")
     sw.add_argument("--trials", type=int, help="learning trials after trial 0 (default trials.count)")
     sw.add_argument("--set", action="append", default=[], metavar="dotted.key=VALUE",
                     help="override a key for every point")

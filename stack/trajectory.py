@@ -23,11 +23,13 @@ The paper's "triangle functions" are trigonometric functions (三角関数): the
 from __future__ import annotations
 
 import csv as _csv
+import io
 import math
 from pathlib import Path
 
 import numpy as np
 
+from stack import limits
 from stack.errors import ConfigError
 
 
@@ -61,6 +63,9 @@ class Trajectory:
             grid = np.linspace(0.0, 2 * math.pi, 4096, endpoint=False)
             self._peak = np.array([np.abs((w[None, :] * np.sin(np.outer(grid, k) + self._phase[j][None, :]))
                                           .sum(axis=1)).max() for j in range(joints)])
+            if not (np.isfinite(self._peak).all() and (self._peak > 0.0).all()):
+                raise ConfigError(f"the weights give no motion (peak {limits.show(self._peak.tolist())}); "
+                                  "expected at least one non-zero weight", "trajectory.multi_sine.weights")
         elif self.kind == "point_to_point":
             self.move_s = float(section["point_to_point"]["move_s"])
             if not 0.0 < self.move_s <= 0.5 * self.period_s:
@@ -79,22 +84,24 @@ class Trajectory:
     # ------------------------------------------------------------------ CSV
 
     def _load_csv(self, sec: dict, joints: int, base_dir: Path | str | None) -> None:
-        path = Path(sec["path"])
+        where = "trajectory.csv.path"
+        path = limits.check_path(sec["path"], where)
         if not path.is_absolute() and not path.exists() and base_dir is not None:
             path = Path(base_dir) / path
-        where = "trajectory.csv.path"
+        raw = limits.read_bounded(path, where, limits.MAX_CSV_BYTES, "CSV file")   # no FIFO, no device
         try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                rows = list(_csv.reader(fh))
-        except OSError as exc:
-            raise ConfigError(f"cannot read {path}: {exc.strerror or exc}", where) from None
+            rows = [r for r in _csv.reader(io.StringIO(raw.decode("utf-8"), newline="")) if r]
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{limits.show_path(path)}: not UTF-8 text (byte {exc.start})", where) from None
+        except _csv.Error as exc:
+            raise ConfigError(f"{limits.show_path(path)}: {exc}", where) from None
         if len(rows) < 5:
-            raise ConfigError(f"{path}: expected a header and at least 4 rows", where)
+            raise ConfigError(f"{limits.show_path(path)}: expected a header and at least 4 rows", where)
         header = [h.strip() for h in rows[0]]
         try:
-            data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=np.float64)
+            data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=np.float64)
         except ValueError as exc:
-            raise ConfigError(f"{path}: {exc}", where) from None
+            raise ConfigError(f"{limits.show_path(path)}: {limits.clip(str(exc), 120)}", where) from None
         if data.shape[1] != len(header) or not np.isfinite(data).all():
             raise ConfigError(f"{path}: every row needs {len(header)} finite numbers", where)
 
@@ -216,3 +223,15 @@ def delayed(rows: np.ndarray, rate: np.ndarray, delay_s: float, period_s: float)
     if before.any():
         out[before] = rows[0][None, :] + rate[0][None, :] * (idx[before][:, None] * period_s)
     return out
+
+
+def check_trajectory(cfg: dict) -> Trajectory:
+    """Build the trajectory of a validated config once (``load_config``: ``check`` and ``run`` see
+    the same errors): a CSV file read and checked, multi-sine weights, a point-to-point move; and the
+    run's buffers for the period a CSV file sets (its last time plus a step), which the config's
+    ``trajectory.period_s`` does not know."""
+    traj = Trajectory.from_config(cfg)
+    if traj.kind == "csv":
+        limits.check_run_memory(cfg, trajectory_period_s=traj.period_s, trajectory_key="trajectory.csv.path")
+    return traj
+

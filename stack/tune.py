@@ -37,6 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from stack.cli_tools import number_in
 from stack.errors import ConfigError
 from stack.sweep import METRICS, run_sweep
 
@@ -173,7 +174,7 @@ def add_parser(sub: Any) -> Callable[[argparse.Namespace], int]:
     tp.add_argument("--trials", type=int, default=64, help="points to try (default 64)")
     tp.add_argument("--learning-trials", type=int, help="learning trials per point (default trials.count)")
     tp.add_argument("--batch", type=int, default=32, help="points proposed and run together (default 32)")
-    tp.add_argument("--seed", type=int, default=0)
+    tp.add_argument("--seed", type=number_in(0, 2**63 - 1, integer=True), default=0)
     tp.add_argument("--backend", choices=("local", "ray"), default="local",
                     help="local: Optuna, batched on this machine; ray: Ray Tune (servostack[ray]), docs/scale.md")
     tp.add_argument("--workers", type=int, default=os.cpu_count() or 1,

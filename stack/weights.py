@@ -83,12 +83,33 @@ def _bounded_int(text: str) -> int:
     return int(text)
 
 
-def _matrix(doc: dict, key: str, rows: int, cols: int, path: Path) -> np.ndarray:
-    value = doc.get(key)
+def _only_numbers(value: Any) -> bool:
+    """Nested lists of JSON numbers only (no booleans, no strings that numpy would convert)."""
+    if isinstance(value, list):
+        return all(_only_numbers(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def numeric_array(value: Any, path: Path | str, key: str) -> np.ndarray:
+    """A field of nested lists of numbers as a float array; WeightsError naming the field otherwise."""
+    if not _only_numbers(value):
+        raise WeightsError(f"{path}: field {key!r} is not a matrix of numbers", "--weights")
     try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):          # ragged
         raise WeightsError(f"{path}: field {key!r} is not a matrix of numbers", "--weights") from None
+
+
+def trials_learned(doc: dict, path: Path | str) -> int:
+    """The file's ``trials_learned``: a non-negative integer (0 when absent)."""
+    trials = doc.get("trials_learned", 0)
+    if not isinstance(trials, int) or isinstance(trials, bool) or trials < 0:
+        raise WeightsError(f"{path}: field 'trials_learned' must be a non-negative integer", "--weights")
+    return trials
+
+
+def _matrix(doc: dict, key: str, rows: int, cols: int, path: Path) -> np.ndarray:
+    a = numeric_array(doc.get(key), path, key)
     if a.shape != (rows, cols):
         raise WeightsError(f"{path}: field {key!r} has shape {list(a.shape)}, the network needs "
                            f"[{rows}, {cols}]", "--weights")
@@ -114,10 +135,7 @@ def load_weights(path: str | os.PathLike, *, shape: list[int], bias: bool) -> di
     V = _matrix(doc, "V", hidden + bias, n_out, path)
     if doc.get("checksum") != _checksum(doc["W"], doc["V"]):
         raise WeightsError(f"{path}: checksum mismatch (the weights were altered or damaged)", "--weights")
-    trials = doc.get("trials_learned", 0)
-    if not isinstance(trials, int) or trials < 0:
-        raise WeightsError(f"{path}: field 'trials_learned' must be a non-negative integer", "--weights")
-    return {"W": W, "V": V, "trials_learned": trials, "config_hash": doc.get("config_hash"),
+    return {"W": W, "V": V, "trials_learned": trials_learned(doc, path), "config_hash": doc.get("config_hash"),
             "servostack": doc.get("servostack"), "robot": doc.get("robot"), "controller": doc.get("controller")}
 
 

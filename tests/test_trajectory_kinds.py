@@ -44,9 +44,8 @@ def test_point_to_point_moves_rest_to_rest() -> None:
 
 
 def test_move_longer_than_half_a_period_is_refused() -> None:
-    cfg = load_config(PAPER, ["trajectory.kind=point_to_point", "trajectory.point_to_point.move_s=1.5"])
-    with pytest.raises(ConfigError, match="move_s"):
-        Trajectory.from_config(cfg)
+    with pytest.raises(ConfigError, match="move_s"):       # at load: check and run refuse it alike
+        load_config(PAPER, ["trajectory.kind=point_to_point", "trajectory.point_to_point.move_s=1.5"])
 
 
 def _write_sine_csv(path, with_velocity: bool = False) -> None:

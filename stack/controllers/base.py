@@ -52,6 +52,7 @@ from stack.atomic import write_json_atomic
 from stack.errors import WeightsError
 from stack.pid import PID
 from stack.robot import RobotModel, robot_model_from_config
+from stack.weights import numeric_array, read_json_bounded, trials_learned
 
 #: the controller's output signals, in recording order (``stack.loop.SIGNALS`` holds them)
 OUTPUT_SIGNALS = {"u_l": "feedback term (PD/PID, eq. 9), V",
@@ -167,23 +168,21 @@ class Controller(abc.ABC):
 
     def load(self, path: Path | str) -> int:
         """Read a state file written by :meth:`save`; returns the trials it had learned."""
+        doc = read_json_bounded(path)         # a regular file, bounded, UTF-8 JSON (stack.weights)
         path = Path(path)
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise WeightsError(f"file not found: {path}", "--weights") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise WeightsError(f"{path}: not a controller state file ({exc})", "--weights") from None
         if not isinstance(doc, dict) or doc.get("format") != STATE_FORMAT or doc.get("kind") != self.kind:
             raise WeightsError(f"{path}: not a state file of a {self.kind!r} controller", "--weights")
         state = doc.get("state", {})
+        if not isinstance(state, dict):
+            raise WeightsError(f"{path}: field 'state' is not a mapping of arrays", "--weights")
         if doc.get("checksum") != hashlib.sha256(json.dumps(state, sort_keys=True).encode()).hexdigest():
             raise WeightsError(f"{path}: checksum mismatch (the state was altered or damaged)", "--weights")
-        arrays = {k: np.asarray(v, dtype=np.float64) for k, v in state.items()}
+        arrays = {k: numeric_array(v, path, f"state.{k}") for k, v in state.items()}
         if not all(np.isfinite(a).all() for a in arrays.values()):
             raise WeightsError(f"{path}: the state holds NaN or inf", "--weights")
+        trials = trials_learned(doc, path)
         self.load_state(arrays)
-        return int(doc.get("trials_learned", 0))
+        return trials
 
     # ------------------------------------------------------------------ protected hooks
 
