@@ -22,21 +22,10 @@ from __future__ import annotations
 from typing import Any
 
 from drivers.sim.servo import OPTIONS as SIM_OPTIONS
-from stack.config import Bool, Choice, Mapping, Number, Spec, String, Vector, validate_options
+from stack.config import Bool, Choice, Mapping, Number, Optional_, Spec, String, Vector, validate_options
 from stack.errors import ConfigError
 
 COUNTING_MODES = ["x4", "x2", "x1"]
-
-
-class Maybe(Spec):
-    """``null`` or a value of the wrapped spec; the default is ``null``."""
-
-    def __init__(self, inner: Spec, doc: str = "") -> None:
-        super().__init__(None, doc)
-        self.inner = inner
-
-    def validate(self, value: Any, path: str, ctx: dict) -> Any:
-        return None if value is None else self.inner.validate(value, path, ctx)
 
 
 class BySource(Spec):
@@ -72,7 +61,7 @@ SUBDEVICE = Number(integer=True, min=0, max=255)
 RANGE = Number(integer=True, min=0, max=255)
 
 AO = Mapping({
-    "subdevice": Maybe(SUBDEVICE, doc="analog-output subdevice (null: the device's first AO subdevice)"),
+    "subdevice": Optional_(SUBDEVICE, doc="analog-output subdevice (null: the device's first AO subdevice)"),
     "channels": Vector(CHANNEL, "joints", _per_joint(), doc="AO channel per joint"),
     "ranges": Vector(RANGE, "joints", lambda ctx: [0] * ctx["joints"],
                      doc="range index per joint (comedi_get_range); must cover ±robot.volt_limit_V"),
@@ -80,21 +69,21 @@ AO = Mapping({
 }, check=_distinct("channels"))
 
 COUNTER = Mapping({
-    "device": Maybe(String(), doc="the counters' device (null: driver.options.device)"),
-    "subdevices": Vector(Maybe(SUBDEVICE), "joints", lambda ctx: [None] * ctx["joints"],
+    "device": Optional_(String(), doc="the counters' device (null: driver.options.device)"),
+    "subdevices": Vector(Optional_(SUBDEVICE), "joints", lambda ctx: [None] * ctx["joints"],
                          doc="counter subdevice per joint (null: the j-th counter subdevice)"),
     "channel": Number(0, integer=True, min=0, max=0xFFFF, doc="channel read on each counter subdevice"),
     "mode": Choice(COUNTING_MODES, "x4", doc="quadrature decoding: counts per encoder line"),
     "index": Bool(False, doc="reset the count on the Z (index) pulse"),
-    "pfi_a": Maybe(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of A per joint (null: the card's default routing)"),
-    "pfi_b": Maybe(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of B per joint"),
-    "pfi_z": Maybe(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of Z per joint"),
+    "pfi_a": Optional_(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of A per joint (null: the card's default routing)"),
+    "pfi_b": Optional_(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of B per joint"),
+    "pfi_z": Optional_(Vector(Number(integer=True, min=0, max=63)), doc="PFI line of Z per joint"),
     "initial_count": Number(0, integer=True, min=0, doc="count loaded at open"),
 })
 
 LOOPBACK = Mapping({
-    "ai_subdevice": Maybe(SUBDEVICE, doc="analog-input subdevice (null: the device's first AI subdevice)"),
-    "ai_channels": Maybe(Vector(CHANNEL), doc="AI channel reading back each joint's AO (null: ao.channels)"),
+    "ai_subdevice": Optional_(SUBDEVICE, doc="analog-input subdevice (null: the device's first AI subdevice)"),
+    "ai_channels": Optional_(Vector(CHANNEL), doc="AI channel reading back each joint's AO (null: ao.channels)"),
     "ai_range": Number(0, integer=True, min=0, max=255, doc="AI range index"),
     "max_readback_error_lsb": Number(1.0, positive=True, doc="a read-back further off the command faults"),
     **SIM_OPTIONS.fields,          # substeps, noise_counts, seed, initial_deg of the simulated plant
