@@ -72,9 +72,29 @@ def test_full_voltage_from_a_host_without_supervisor_is_stopped_inside_the_joint
             worst = np.array([max(worst[0], theta[0]), min(worst[1], theta[1])])
         states = [axis.state for axis in io.drive.axes]
         speed = np.degrees(np.abs(io.drive.plant.velocity))
+        io.reset_fault()                # lockstep: the braking axis gets the SYNCs to stand first
+        io.enable()
+        again = [axis.state for axis in io.drive.axes]
     assert fault is not None and fault.code is FaultCode.POSITION_LIMIT, fault
     assert worst[0] < limits[0][1] and worst[1] > limits[1][0], (worst, limits)   # braked before them
     assert ob.State.FAULT in states and speed.max() < 1.0, (states, speed)       # and stands
+    assert again == [ob.State.OPERATION_ENABLED] * 2, again
+
+
+def test_a_trip_of_the_drives_own_limits_can_be_reset_right_away_in_lockstep() -> None:
+    """reset_fault() just after the trip, the joint still braking (FAULT REACTION ACTIVE ignores a
+    fault reset): it lets the drive's time run until the joint stands, then resets; enable works."""
+    cfg, io = _io(f"test-cia402-hostile-{next(_channels)}", ["driver.options.initial_deg=[100, -100]"])
+    with io:
+        io.enable()
+        for _ in range(400):
+            if io.read().fault is not None:
+                break
+            io.write(np.array([10.0, -10.0]))
+        assert ob.State.FAULT_REACTION_ACTIVE in [axis.state for axis in io.drive.axes]
+        io.reset_fault()
+        io.enable()
+        assert [axis.state for axis in io.drive.axes] == [ob.State.OPERATION_ENABLED] * 2
 
 
 @pytest.mark.parametrize("index, sub, data", [

@@ -557,6 +557,8 @@ class Cia402ServoIO(ServoIO):
                     break
 
     def _reset_fault(self) -> None:
+        if self.lockstep:
+            self._let_braking_axes_stand()
         for node in self.nodes:
             state = ob.decode_state(self._sdo_read(node, ob.STATUSWORD))
             if state is S.FAULT:
@@ -567,6 +569,17 @@ class Cia402ServoIO(ServoIO):
                                      f"(error code 0x{self._sdo_read(node, ob.ERROR_CODE):04X})")
         self._drive_fault = None
         self._emcy = [None] * len(self.nodes)
+
+    def _let_braking_axes_stand(self, limit_s: float = 10.0) -> None:
+        """Lockstep: the emulated drive's time runs on SYNC, so an axis braking after a trip of its
+        own limits (FAULT REACTION ACTIVE, which ignores a fault reset) gets the SYNCs it needs to
+        come to a stand - as a real drive's time runs on its own - before the fault-reset edge."""
+        for _ in range(int(limit_s / self.spec.period_s)):
+            if not any(ob.decode_state(self._sdo_read(node, ob.STATUSWORD)) is S.FAULT_REACTION_ACTIVE
+                       for node in self.nodes):
+                return
+            self._tick += 1                         # a SYNC period like any other (one TPDO each)
+            self._send_sync()
 
     def _close(self) -> None:
         for node in self.nodes:
