@@ -11,6 +11,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from stack.errors import ConfigError
+from stack.limits import check_path, show_path
+
 
 def write_json_atomic(path: str | os.PathLike, doc: Any, **dump_options: Any) -> None:
     """Write ``doc`` as JSON to ``path`` atomically (``dump_options`` go to ``json.dump``)."""
@@ -20,8 +23,6 @@ def write_json_atomic(path: str | os.PathLike, doc: Any, **dump_options: Any) ->
 def check_writable_file(path: str | os.PathLike, key: str) -> Path:
     """A file the command will write at its end, checked before it starts (ConfigError naming
     ``key``): its folder exists and is writable, and the name is not a directory."""
-    from stack.errors import ConfigError
-    from stack.limits import check_path, show_path
     path = Path(os.path.abspath(check_path(path, key)))
     if path.is_dir():
         raise ConfigError(f"{show_path(path)} is a directory; give a file name", key)

@@ -123,8 +123,6 @@ class Axis:
         self.position = 0                           # 0x6064, the wrapped encoder counter as INTEGER32
         self.position_unwrapped = 0
         self.velocity = 0
-        self.theta = 0.0                            # the drive's own reading, rad and rad/s
-        self.omega = 0.0
         self.following_s = 0.0
         self.quick_stops = 0
         self.tripped_at_s: float | None = None      # the drive's time of its latest trip (tests, stats)
@@ -409,12 +407,21 @@ class Axis:
             elif self.state is S.OPERATION_ENABLED and self.abort_option == 3:
                 self.quick_stop()
 
+    @property
+    def theta(self) -> float:
+        """The drive's own position reading (rad), from its encoder count."""
+        return self.position_unwrapped / self.counts_per_rad
+
+    @property
+    def omega(self) -> float:
+        """The drive's own velocity reading (rad/s), at the resolution of 0x606C."""
+        return self.velocity / self.counts_per_rad
+
     def sample(self, counts: int, theta: float, omega: float) -> None:
         self.position = counts - (1 << 32) if counts >= 1 << 31 else counts
         self.position_unwrapped = int(math.floor(theta * self.counts_per_rad))
         self.velocity = int(round(omega * self.counts_per_rad))
-        self.theta = self.position_unwrapped / self.counts_per_rad
-        self.omega = self.velocity / self.counts_per_rad
+
 
     def send_tpdos(self) -> None:
         for pdo in self.tpdos:

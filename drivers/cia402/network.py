@@ -61,7 +61,6 @@ class ClockedNetwork(canopen.Network):
         self.fast: dict[int, Callable[[bytearray], None]] = {}
         # a frame its decoder cannot parse (struct.error: too short): handed here; None: raised
         self.on_bad_frame: Callable[[int, bytes, Exception], None] | None = None
-        self.bad_frames = 0
 
     def send_periodic(self, can_id: int, data: bytes, period: float, remote: bool = False) -> ClockedTask:
         task = ClockedTask(self, can_id, data, period)
@@ -94,7 +93,6 @@ class ClockedNetwork(canopen.Network):
                     else:
                         notify(msg.arbitration_id, msg.data, msg.timestamp)
                 except (struct.error, IndexError) as exc:
-                    self.bad_frames += 1
                     if self.on_bad_frame is None:
                         raise
                     self.on_bad_frame(msg.arbitration_id, bytes(msg.data), exc)

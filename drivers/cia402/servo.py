@@ -574,9 +574,8 @@ class Cia402ServoIO(ServoIO):
         """Lockstep: the emulated drive's time runs on SYNC, so an axis braking after a trip of its
         own limits (FAULT REACTION ACTIVE, which ignores a fault reset) gets the SYNCs it needs to
         come to a stand - as a real drive's time runs on its own - before the fault-reset edge."""
-        for _ in range(int(limit_s / self.spec.period_s)):
-            if not any(ob.decode_state(self._sdo_read(node, ob.STATUSWORD)) is S.FAULT_REACTION_ACTIVE
-                       for node in self.nodes):
+        for _ in range(int(limit_s / self.spec.period_s)):     # each SYNC's TPDO1 brings the statusword
+            if not any(ob.decode_state(word) is S.FAULT_REACTION_ACTIVE for word in self.statusword):
                 return
             self._tick += 1                         # a SYNC period like any other (one TPDO each)
             self._send_sync()
