@@ -70,12 +70,12 @@ def test_check_refuses_what_run_refuses_in_the_trajectory(capsys) -> None:
     (["identify", "friction", PAPER, "--distance", "1e9"], "--distance"),
     (["identify", "deadzone", PAPER, "--ramp", "inf"], "--ramp"),
     (["identify", "friction", PAPER, "--out", "/"], "--out"),
-    (["identify", "friction", PAPER, "--out", "/nonexistent/x.json"], "--out"),
+    (["identify", "friction", PAPER, "--out", "{tmp}/no-such-folder/x.json"], "--out"),
     (["sweep", PAPER, "--grid", "controller.network.lambda=0.01,0.02", "--random", "1", "--seed", "-5"], "--seed"),
     (["run", PAPER, "--out", "/tmp/" + "b" * 240], "--out"),
 ])
-def test_bad_arguments_are_refused_before_anything_runs(capsys, argv: list[str], arg: str) -> None:
-    _refused(capsys, argv, arg)
+def test_bad_arguments_are_refused_before_anything_runs(tmp_path, capsys, argv: list[str], arg: str) -> None:
+    _refused(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv], arg)
 
 
 def _state_file(path: Path, **fields: object) -> Path:
