@@ -32,27 +32,33 @@ def pid_step(e_pos: np.ndarray, e_vel: np.ndarray, vel_d: np.ndarray, dt: float,
     kp, kv, ki, ff1 = gains[KP], gains[KV], gains[KI], gains[FF1]
     i_limit, out_limit = gains[I_LIMIT], gains[OUT_LIMIT]
     for j in range(out.shape[0]):
-        ep = e_pos[j] * scale
-        u = kp[j] * ep + kv[j] * e_vel[j] * scale + ff1[j] * vel_d[j] * scale
-        if ki[j] > 0.0:
-            pushing_out = saturated[j] != 0 and (ep * out[j] > 0.0)
-            if not (conditional and pushing_out):
-                integ[j] += ep * dt
-                lim = i_limit[j] / ki[j]
-                if integ[j] > lim:
-                    integ[j] = lim
-                elif integ[j] < -lim:
-                    integ[j] = -lim
-            u += ki[j] * integ[j]
-        if u > out_limit[j]:
-            u = out_limit[j]
-            saturated[j] = 1
-        elif u < -out_limit[j]:
-            u = -out_limit[j]
-            saturated[j] = 1
-        else:
-            saturated[j] = 0
+        u, ig, sat = pid_joint(e_pos[j], e_vel[j], vel_d[j], dt, scale, kp[j], kv[j], ki[j], ff1[j], i_limit[j],
+                               out_limit[j], conditional, integ[j], saturated[j], out[j])
+        integ[j] = ig
+        saturated[j] = sat
         out[j] = u
+
+
+@njit(inline="always")
+def pid_joint(e_pos: float, e_vel: float, vel_d: float, dt: float, scale: float, kp: float, kv: float, ki: float,
+              ff1: float, i_limit: float, out_limit: float, conditional: bool, integ: float, saturated: int,
+              u_prev: float) -> tuple[float, float, int]:
+    """One joint of ``pid_step`` on scalars (also the batch's lanes kernel, ``stack.batch.lanes``):
+    (u, integrator, saturated).  Scalars only and no calls, so a loop over robots vectorises."""
+    ep = e_pos * scale
+    u = kp * ep + kv * e_vel * scale + ff1 * vel_d * scale
+    if ki > 0.0:
+        pushing_out = (saturated != 0) & (ep * u_prev > 0.0)
+        if not (conditional & pushing_out):
+            lim = i_limit / ki
+            integ = integ + ep * dt
+            integ = lim if integ > lim else (-lim if integ < -lim else integ)
+        u += ki * integ
+    if u > out_limit:
+        return out_limit, integ, 1
+    if u < -out_limit:
+        return -out_limit, integ, 1
+    return u, integ, 0
 
 
 class PID:

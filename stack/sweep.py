@@ -15,8 +15,10 @@ Each point is an ordinary run (trial 0 PD only, then ``--trials`` learning trial
 ``servostack run``).  Points whose config the batch engine covers (``stack.batch``: the in-process
 simulated AdeptOne, the paper's nn controller, a low-pass velocity estimate) run together, up to
 ``--batch`` robots per compiled call on all cores; the others run one process per point over the
-local cores (``--jobs``).  The table is the same either way (``--engine process`` forces the
-fallback): a batched robot's results are a single run's (tests/test_batch.py).
+local cores (``--jobs``).  The table is the same either way to 1e-12 (``--engine process`` forces
+the fallback): a batched robot's results are a single run's to rounding (the batch engine's lanes
+kernel computes exp, tanh, sin and cos with its own polynomials, ``stack.batch.lanes``;
+tests/test_batch.py), and do not depend on how the points are cut into batches.
 
 Written to ``--out`` (default ``results/sweep_<name>``) as one results set (``stack.outdir``):
 ``summary.json`` (the points' rows and the sweep's description), ``sweep.csv`` (one row per point:

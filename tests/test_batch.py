@@ -4,7 +4,8 @@
   the last digit, with encoder noise, dead-zone compensation, the desired-state network input and
   a lag-matched velocity error;
 * a batch of 64 robots with varied gains, learning rates, seeds, noise, windows and start angles
-  equals 64 single runs (1e-12; in fact exactly), a robot that faults stops at its safe state
+  equals 64 single runs (1e-12: the lanes kernel's exp, tanh, sin, cos are not libm's), a robot
+  that faults (replayed on the single robot's kernel) stops at its safe state
   while the others go on, and robots the kernel does not cover run on the per-call path in the
   same batch.
 """

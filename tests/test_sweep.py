@@ -67,6 +67,30 @@ def _sweep(tmp_path, name, *extra):
     return out, doc, table
 
 
+def _number(value: object) -> object:
+    try:
+        return float(value)         # a CSV cell or a JSON number
+    except (TypeError, ValueError):
+        return value
+
+
+def _same_rows(a: object, b: object) -> None:
+    """The same table to 1e-12 (the batch engine's lanes kernel rounds exp, tanh, sin, cos unlike
+    libm; stack.batch.lanes): the same keys, texts and flags, numbers within 1e-12."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys()
+        for key in a:
+            _same_rows(a[key], b[key])
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b)
+        for x, y in zip(a, b):
+            _same_rows(x, y)
+    elif isinstance(_number(a), float) and not isinstance(a, bool):
+        assert _number(a) == pytest.approx(_number(b), rel=1e-12, abs=1e-12), (a, b)
+    else:
+        assert a == b
+
+
 def test_sweep_table_rows_are_single_runs_and_the_same_on_either_engine(tmp_path, capsys):
     out, doc, table = _sweep(tmp_path, "batch", "--engine", "batch")
     assert doc["points"] == 4 and doc["on_batch_engine"] == 4 and len(table) == 4
@@ -82,13 +106,14 @@ def test_sweep_table_rows_are_single_runs_and_the_same_on_either_engine(tmp_path
     runner.run(1)
     runner.io.close()
     last = runner.summary()["trials"][-1]
-    assert row["rms_position_error_deg"] == last["rms_position_error_deg"]
-    assert float(table[3]["rms_position_error_deg_j2"]) == last["rms_position_error_deg"][1]
-    assert row["pd_rms_position_error_deg"] == runner.summary()["trials"][0]["rms_position_error_deg"]
+    _same_rows(row["rms_position_error_deg"], last["rms_position_error_deg"])
+    _same_rows(float(table[3]["rms_position_error_deg_j2"]), last["rms_position_error_deg"][1])
+    _same_rows(row["pd_rms_position_error_deg"], runner.summary()["trials"][0]["rms_position_error_deg"])
     # one process per point (2 workers): the same rows
     _o, doc2, table2 = _sweep(tmp_path, "process", "--engine", "process", "--jobs", "2")
     assert doc2["on_batch_engine"] == 0
-    assert doc2["rows"] == doc["rows"] and table2 == table
+    _same_rows(doc2["rows"], doc["rows"])
+    _same_rows(table2, table)
 
 
 def test_points_the_batch_engine_does_not_cover_run_in_processes_in_the_same_sweep(tmp_path):

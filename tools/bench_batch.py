@@ -2,7 +2,9 @@
 
 B robots of the paper's simulation (``configs/paper_simulation.yaml``, gains and network seeds
 varied per robot) track the trajectory with the network's output and learning on, all in one
-compiled call per segment (``stack.batch``).  In the same run it measures the single-robot paths
+compiled call per segment (``stack.batch``): on the lanes kernel (``stack.batch.lanes``, the robots
+side by side in SIMD lanes, the default), and robot after robot (``run_batch``, each robot the
+single robot's compiled code) for the ratio.  In the same run it measures the single-robot paths
 on the same config: the per-call tick (``ControlLoop.run_segment`` with ``fuse = False``: a dozen
 compiled calls and the ServoIO methods per tick) and the fused tick (the batch kernel for one
 robot), and the reference of ``tools/bench_tick.py``, a bare pure-Python 2-link PD + RK4 loop.
@@ -22,6 +24,7 @@ import numba
 import numpy as np
 
 from drivers.sim import create
+from stack.batch import engine
 from stack.batch.engine import run_segments
 from stack.config import load_config, load_raw
 from stack.loop import ControlLoop
@@ -112,6 +115,13 @@ def main() -> None:
     if len(rates) > 1:
         lo, hi = min(rates), max(rates)
         print(f"scaling {lo} -> {hi} threads: {rates[hi] / rates[lo]:.2f}x")
+    engine.LANES = False
+    batch_rate(args.config, 2, 50, args.set)
+    outer = statistics.median(batch_rate(args.config, args.robots, args.ticks, args.set)[0]
+                              for _ in range(args.repeats))
+    engine.LANES = True
+    print(f"batch of {args.robots}, {max(threads)} thread(s), robot after robot (run_batch, no lanes): median "
+          f"{outer:,.0f} robot-ticks/s; the lanes kernel is {rates[max(threads)] / outer:.2f}x that")
     best = max(rates.values())
     print(f"target >= {TARGET:,} robot-ticks/s: {'met' if best >= TARGET else 'NOT met'} (best {best:,.0f}); "
           f"CPU-bound on {numba.config.NUMBA_NUM_THREADS} idle cores it would be about "

@@ -57,8 +57,9 @@ def pack_params(robot: dict, model: RobotModel | None = None) -> np.ndarray:
     return p
 
 
-@njit
+@njit(inline="always")
 def dead_band(u: float, br: float, bl: float, mr: float, ml: float) -> float:
+    """The amplifier's dead band on one voltage (scalars: the lanes kernel's loops inline it too)."""
     if u > br:
         return mr * (u - br)
     if u < bl:

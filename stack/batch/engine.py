@@ -11,24 +11,32 @@ the same for one loop: the fused single-robot tick behind ``ControlLoop.run_segm
 (``TrialRunner.steps``) in lockstep: each round, every runner still going hands over its next
 segment and all of them run in one call.  Runners whose loop the kernel does not cover run their
 segments on the per-call path in the same round, so a batch gives the same results whatever it
-holds.  Each runner's results are those of a single run with its config (tests/test_batch.py).
+holds.  The robots the lanes kernel covers (``stack.batch.lanes``) run there, robot-inner; the rest
+robot after robot on the single robot's kernel.  Each runner's results are those of a single run with
+its config to 1e-12 (the lanes' exp, tanh, sin and cos are not libm's; tests/test_batch.py,
+tests/test_lanes.py), and the same bits whatever batch it is in.
 
 ``wall_s`` of a batched trial is the robot's share of the batch's wall time (the batch's wall time
 × its ticks / all robots' ticks).
 """
 from __future__ import annotations
 
+import os
 import time
 from typing import Sequence
 
+import numba
 import numpy as np
 
 from stack.batch import kernel as K
+from stack.batch import lanes
 from stack.batch.pack import gather, kernel_args, ready, robot_args, scatter, signature, unfusable
 from stack.loop import ControlLoop, SegmentResult
 from stack.servoio import Fault, FaultCode
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool]
+#: batches the lanes kernel covers run robot-inner (``stack.batch.lanes``); False: robot after robot
+LANES = os.environ.get("SERVOSTACK_LANES", "1") != "0"
 
 
 def _fault(loop: ControlLoop, number: int, joint: int) -> Fault:
@@ -40,20 +48,29 @@ def _fault(loop: ControlLoop, number: int, joint: int) -> Fault:
 
 
 def run_segments(loops: Sequence[ControlLoop], segments: Sequence[Rows], *, parallel: bool | None = None,
-                 record: bool = True) -> list[SegmentResult]:
+                 record: bool = True, batch: bool = True) -> list[SegmentResult]:
     """One segment per loop - ``(pos, vel, vel_cmp, acc, nn_output, learning)``, the inputs
     ``ControlLoop.run_segment`` prepares - on the kernel; every loop must be fusable (``unfusable``).
-    ``parallel``: threads over robots (default: when there is more than one)."""
+    ``parallel``: threads over robots (default: when there is more than one).  ``batch``: the
+    robots the lanes kernel covers run there (``stack.batch.lanes``, even one alone, so a robot's
+    results never depend on the batch it is in); False: the single robot's kernel for every robot
+    (the fused tick of ``servostack run``)."""
     loops = list(loops)
     stale0 = [L.encoder.stale.copy() for L in loops]
     args = gather(loops, list(segments), record)
     threaded = len(loops) > 1 if parallel is None else parallel
     wall0 = time.perf_counter()
-    if threaded:
+    on_lanes, rest = lanes.groups(args) if batch and LANES else ([], np.arange(len(loops)))
+    if threaded and rest.size:
+        args["active"][:] = False
+        args["active"][rest] = True
         K.run_batch(*kernel_args(args))
     else:
-        for r in range(len(loops)):
-            K.robot_segment(*robot_args(args, r))
+        for r in rest:
+            K.robot_segment(*robot_args(args, int(r)))
+    for rows in on_lanes:
+        for r in lanes.run(args, rows, numba.get_num_threads() if threaded else 1):
+            K.robot_segment(*robot_args(args, int(r)))     # a robot that faulted: again, exactly
     wall = time.perf_counter() - wall0
     scatter(loops, args)
     status = args["status"]
@@ -76,7 +93,7 @@ def fused_segment(loop: ControlLoop, pos_d: np.ndarray, vel_d: np.ndarray, vel_c
     """The segment in one compiled call, or None if the loop is not one the kernel covers."""
     if not ready(loop) or unfusable(loop) is not None:
         return None
-    return run_segments([loop], [(pos_d, vel_d, vel_cmp, acc_d, nn_output, learning)])[0]
+    return run_segments([loop], [(pos_d, vel_d, vel_cmp, acc_d, nn_output, learning)], batch=False)[0]
 
 
 def run_trials(runners: Sequence, learning_trials: int, *, parallel: bool | None = None) -> None:

@@ -56,7 +56,7 @@ ST_TICKS, ST_FAULT, ST_JOINT = 0, 1, 2
 # sums[:, i, j]: per-trial sums for the metrics kept in the kernel (independent of the record)
 SUM_EPOS2, SUM_EVEL2, SUM_UL2, SUM_UN2, SUM_U2, MAX_EPOS = range(6)
 N_SUMS = 6
-_DEG = 180.0 / math.pi
+DEG = 180.0 / math.pi
 
 
 @njit
@@ -166,8 +166,8 @@ def robot_segment(ticks: int, nn_output: bool, learning: bool,
         if recording:
             record_row(rec, k, t, qd, theta, vel, u_l, u_n, u)            # record
         for j in range(n):
-            ep = (qd[j] - theta[j]) * _DEG
-            ev = (qd[n + j] - vel[j]) * _DEG
+            ep = (qd[j] - theta[j]) * DEG
+            ev = (qd[n + j] - vel[j]) * DEG
             sums[SUM_EPOS2, j] += ep * ep
             sums[SUM_EVEL2, j] += ev * ev
             sums[SUM_UL2, j] += u_l[j] * u_l[j]
