@@ -10,11 +10,10 @@ the band instead of jumping between b_l and b_r every tick.  Applied to u_l + u_
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from stack.config import Bool, Mapping, Number, Vector
+from stack import vecmath as vm
 from stack.jit import njit
 
 SCHEMA = Mapping({
@@ -31,7 +30,7 @@ SCHEMA = Mapping({
 def _compensate(u: np.ndarray, right: np.ndarray, left: np.ndarray, mr: np.ndarray, ml: np.ndarray,
                 delta: float, out: np.ndarray) -> None:
     for j in range(u.shape[0]):
-        phi = 0.5 * (1.0 + math.tanh(u[j] / delta))
+        phi = 0.5 * (1.0 + vm.tanh(u[j] / delta))
         out[j] = phi * (u[j] / mr[j] + right[j]) + (1.0 - phi) * (u[j] / ml[j] + left[j])
 
 

@@ -20,15 +20,14 @@ import math
 
 import numpy as np
 
+from stack import vecmath as vm
 from stack.jit import njit
 
 
 @njit
 def sigmoid(z: float) -> float:
-    if z >= 0.0:
-        return 1.0 / (1.0 + math.exp(-z))
-    ez = math.exp(z)
-    return ez / (1.0 + ez)
+    """The logistic function (``stack.vecmath.sigmoid``: servostack's exp, as the batch's lanes)."""
+    return vm.sigmoid(z)
 
 
 @njit
@@ -40,7 +39,7 @@ def forward(x: np.ndarray, W: np.ndarray, V: np.ndarray, bipolar: bool, f: np.nd
         z = 0.0
         for s in range(n_in):
             z += W[s, j] * x[s]
-        f[j] = math.tanh(z) if bipolar else sigmoid(z)
+        f[j] = vm.tanh(z) if bipolar else vm.sigmoid(z)
     for k in range(V.shape[1]):
         u = 0.0
         for j in range(V.shape[0]):

@@ -15,10 +15,10 @@ Each point is an ordinary run (trial 0 PD only, then ``--trials`` learning trial
 ``servostack run``).  Points whose config the batch engine covers (``stack.batch``: the in-process
 simulated AdeptOne, the paper's nn controller, a low-pass velocity estimate) run together, up to
 ``--batch`` robots per compiled call on all cores; the others run one process per point over the
-local cores (``--jobs``).  The table is the same either way to 1e-12 (``--engine process`` forces
-the fallback): a batched robot's results are a single run's to rounding (the batch engine's lanes
-kernel computes exp, tanh, sin and cos with its own polynomials, ``stack.batch.lanes``;
-tests/test_batch.py), and do not depend on how the points are cut into batches.
+local cores (``--jobs``).  The table is the same either way (``--engine process`` forces the
+fallback): a batched robot's results are a single run's bit for bit (tests/test_batch.py,
+tests/test_sweep.py), and do not depend on how the points are cut into batches.  Each point runs
+its own ``trials.count`` (a grid key like any other) unless ``--trials`` sets one for all.
 
 Written to ``--out`` (default ``results/sweep_<name>``) as one results set (``stack.outdir``):
 ``summary.json`` (the points' rows and the sweep's description), ``sweep.csv`` (one row per point:
@@ -41,12 +41,15 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from stack import limits
 from stack.cli_tools import number_in
 from stack.errors import ConfigError
 
 METRICS = ("rms_position_error_deg", "max_position_error_deg", "rms_velocity_error_deg_s",
            "nn_effort_share", "rms_voltage")
 MAX_POINTS = 100_000
+#: the largest grid ``--random`` draws from (numpy's sampler takes 64-bit sizes)
+MAX_GRID = 2 ** 62
 
 
 # ----------------------------------------------------------------------------- the grid
@@ -91,8 +94,10 @@ def parse_grid(specs: Sequence[str]) -> list[tuple[str, list[str]]]:
         for v in values:
             try:
                 parse_override(f"{key}={v}")
-            except ConfigError as exc:
-                raise ConfigError(str(exc).replace("--set", "").lstrip(": "), f"--grid {key}") from None
+            except ConfigError as exc:     # the message without the key and --set it names already
+                msg = str(exc).removeprefix(f"{exc.key}: ") if exc.key else str(exc)
+                msg = msg.removeprefix(f"--set {limits.clip(key, 40)}: ").removeprefix("--set").lstrip(": ")
+                raise ConfigError(msg, f"--grid {key}") from None
         grid.append((key, values))
     if not grid:
         raise ConfigError("at least one --grid key=v1,v2,... is needed", "--grid")
@@ -108,6 +113,8 @@ def grid_points(grid: list[tuple[str, list[str]]], random_n: int | None = None, 
     if random_n is None and size > MAX_POINTS:
         raise ConfigError(f"{size} points is more than {MAX_POINTS}; use --random N", "--grid")
     if random_n is not None:
+        if size > MAX_GRID:
+            raise ConfigError(f"{size:.3g} points is more than --random can draw from ({MAX_GRID:.3g})", "--grid")
         if not 1 <= random_n <= size:
             raise ConfigError(f"expected 1..{size} (the grid's points), got {random_n}", "--random")
         chosen = np.sort(np.random.default_rng(seed).choice(size, size=random_n, replace=False))
@@ -230,7 +237,7 @@ def run_sweep(points: list[list[str]], cfgs: list[dict], trials: int | None, *,
                 r = build_runner(cfgs[i])
                 r.sink = _drop_record
                 runners.append(r)
-            run_trials(runners, cfgs[chunk[0]]["trials"]["count"] if trials is None else trials)
+            run_trials(runners, [cfgs[i]["trials"]["count"] if trials is None else trials for i in chunk])
         finally:
             for r in runners:
                 _close(r)
@@ -371,7 +378,6 @@ def study_setup(args: argparse.Namespace, trials: int | None, trials_flag: str, 
     """The common start of ``sweep`` and ``tune``: the base config (CONFIG and ``--set``) loaded and
     checked, the learning-trial count checked as ``trials.count`` is, each ``(flag, value, low, high)``
     in range, and the results directory (``--out``, or ``results/<prefix>_<config name>``) validated."""
-    from stack import limits
     from stack.config import load_config
     from stack.outdir import validate_out
     from stack.schema import TRIALS
@@ -390,7 +396,6 @@ def study_setup(args: argparse.Namespace, trials: int | None, trials_flag: str, 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from drivers.registry import looked_up_once
-    from stack import limits
     from stack.outdir import ResultsDir
 
     base_cfg, out = study_setup(args, args.trials, "--trials", "sweep",

@@ -5,7 +5,15 @@ calls ``math.exp``, ``math.tanh``, ``math.sin`` or ``math.cos`` calls the scalar
 element and LLVM does not vectorise it.  These functions are straight-line arithmetic on one
 float (``inline='always'``, scalar arguments only: an array passed to an inlined function keeps
 the loop scalar), so a loop over robots that uses them runs 4 robots per AVX2 instruction
-(``stack.batch.lanes``).  Their last digits are not libm's:
+(``stack.batch.lanes``).
+
+They are servostack's one implementation of these functions on every path the lanes cover: the
+simulated AdeptOne plant (``drivers.sim.plant``), its model's L̄⁻¹ (``stack.robot.adeptone``), the
+network (``stack.network``) and the dead-zone compensation (``stack.deadzone``) call them on the
+per-call tick, the fused tick and the lanes alike, so the batch engine's robots are single runs bit
+for bit.  (When only the lanes had them, a lightly damped learning point of a sweep amplified their
+last-bit differences to O(1) within one trial.)  Other controllers (computed torque, Slotine-Li) and
+the URDF chain keep libm.  Their last digits are not libm's:
 
 * ``exp``: Cody-Waite reduction x = k ln2 + r, |r| <= ln2/2, then 1 + (r + r² T(r)) with T the
   Taylor polynomial to r^11 (Estrin's scheme, fused multiply-adds), times 2^k built from its bits;

@@ -4,8 +4,7 @@
   the last digit, with encoder noise, dead-zone compensation, the desired-state network input and
   a lag-matched velocity error;
 * a batch of 64 robots with varied gains, learning rates, seeds, noise, windows and start angles
-  equals 64 single runs (1e-12: the lanes kernel's exp, tanh, sin, cos are not libm's), a robot
-  that faults (replayed on the single robot's kernel) stops at its safe state
+  equals 64 single runs bit for bit (on the lanes kernel), a robot that faults stops at its safe state
   while the others go on, and robots the kernel does not cover run on the per-call path in the
   same batch.
 """
@@ -122,7 +121,7 @@ def test_batch_of_64_equals_64_single_runs():
     for i, runner in enumerate(batch):
         single = _runner(_robot_sets(i), raw=raw)     # what `servostack run` runs
         single.run(2)
-        _same(runner, single, tol=1e-12)
+        _same(runner, single)
         assert runner.summary()["trials"] and runner.summary()["trials"][-1]["rms_position_error_deg"] == \
             single.summary()["trials"][-1]["rms_position_error_deg"]
     # the faulted robot is at its safe state: 0 V, disabled, learning frozen

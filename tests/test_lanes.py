@@ -2,12 +2,14 @@
 
 * for every variant the kernel covers (structures, network inputs, activations, sensitivity kinds,
   PID extras, dead zone, linear path, decoupled model, T_e = 0, encoder noise), a batch on the
-  lanes kernel equals the same batch robot after robot on the single robot's kernel to 1e-12 (the
-  lanes' exp, tanh, sin and cos are not libm's), and the lanes kernel is what ran;
+  lanes kernel equals the same batch robot after robot on the single robot's kernel bit for bit
+  (both compute exp, tanh, sin and cos with stack.vecmath), and the lanes kernel is what ran;
 * a robot's results do not depend on the batch it is in (alone or among others: the same bits),
   which keeps a sweep's table the same however its points are cut into batches;
 * a robot that faults in the lanes is run again on the single robot's kernel: its fault, its tick
-  and its safe state are a single run's exactly (tests/test_batch.py: 64 robots, one faulting).
+  and its safe state are a single run's exactly (tests/test_batch.py: 64 robots, one faulting);
+  each of the lanes' safety checks (velocity, position, following error) flags its robot, and only
+  it, at the tick the single robot's kernel faults.
 """
 from __future__ import annotations
 
@@ -83,7 +85,7 @@ def test_lanes_batch_equals_the_robot_after_robot_batch(sets, monkeypatch):
     run_trials(robot_after_robot, 1)
     for a, b in zip(on_lanes, robot_after_robot):
         assert not a.faults
-        _close(a, b, 1e-12)
+        _close(a, b, 0.0)
 
 
 def test_a_robots_results_do_not_depend_on_its_batch():
@@ -103,3 +105,45 @@ def test_lanes_groups_leave_out_the_robots_they_do_not_cover():
     groups, rest = lanes.groups(gather([r.loop for r in runners],
                                        [(np.zeros((3, 2)),) * 4 + (True, True)] * 3))
     assert [list(g) for g in groups] == [[0, 1]] and list(rest) == [2]
+
+
+@pytest.mark.parametrize("alone", [False, True])
+@pytest.mark.parametrize("trip, code", [
+    ("safety.velocity_limit_deg_s=[40.0, 400.0]", "velocity_limit"),                # in trial 0
+    ("robot.kinematics.joint_limits_deg=[[-5, 5], [-147, 147]]", "position_limit"),  # in the learning trial
+    ("safety.following_error.min_deg=[11.5, 20.0]", "following_error"),       # in the learning trial
+])
+def test_a_fault_the_lanes_see_is_the_single_kernels_fault(trip, code, alone, monkeypatch):
+    """Each of the safety checks the lanes kernel makes flags its robot at the tick the single
+    robot's kernel faults; the robot is replayed there and ends as a robot-after-robot run does,
+    while the robots beside it in the lanes go on.  Alone in its batch too: the lanes then work on
+    copies of its state as well, never on the state it is replayed from."""
+    raw = load_raw(CONFIG)
+    sets = [trip] + (["safety.following_error.per_speed_s=0.0"] if code == "following_error" else [])
+
+    def runners() -> list:
+        out = _runners([], 3, raw)
+        cfg = load_config(CONFIG, SHORT + sets + ["controller.network.seed=1", "controller.pid.kp=[0.55, 0.1]",
+                                                  "driver.options.initial_deg=[1, 0.0]"], raw=raw)
+        out[1] = build_runner(cfg)           # robot 1 as _runners makes it, but for the tight limit
+        out[1].keep_records = True
+        return out[1:2] if alone else out
+    replayed = []
+    real = lanes.run
+
+    def counted(*a, **k):
+        again = real(*a, **k)
+        replayed.extend(int(r) for r in again)
+        return again
+    monkeypatch.setattr(lanes, "run", counted)
+    on_lanes = runners()
+    run_trials(on_lanes, 1)
+    assert replayed == [0 if alone else 1]          # the lanes flagged robot 1, and only it
+    monkeypatch.setattr(engine, "LANES", False)
+    robot_after_robot = runners()
+    run_trials(robot_after_robot, 1)
+    faulted = on_lanes[0 if alone else 1]
+    assert faulted.faults and faulted.faults[0].as_dict()["code"] == code
+    assert sum(1 for r in on_lanes if r.faults) == 1
+    for a, b in zip(on_lanes, robot_after_robot):
+        _close(a, b, 0.0)

@@ -50,10 +50,27 @@ def test_bad_grid_exits_2_naming_the_key(grid, key, capsys, tmp_path):
     assert not (tmp_path / "s").exists()
 
 
+def test_a_value_that_is_not_yaml_names_its_key_once(capsys, tmp_path):
+    assert main(["sweep", CONFIG, "--grid", "controller.pid.kp=[0.5,0.1", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("servostack: error: --grid controller.pid.kp: expected") and err.count("pid.kp") == 1
+
+
 def test_a_key_given_twice_is_refused(capsys, tmp_path):
     args = ["sweep", CONFIG, "--grid", "trials.count=1,2", "--grid", "trials.count=3", "--out", str(tmp_path / "s")]
     assert main(args) == 2
     assert "--grid trials.count: given twice" in capsys.readouterr().err
+
+
+def test_a_grid_too_large_to_draw_from_is_refused(capsys, tmp_path):
+    """10^20 points (more than numpy's sampler takes): one line naming --grid, exit 2."""
+    keys = ["controller.network.lambda", "controller.network.seed", "controller.sensitivity.window_s", "trials.count",
+            "driver.options.seed", "driver.options.noise_counts", "controller.velocity.cutoff_hz",
+            "trajectory.period_s", "safety.weight_norm_max", "safety.position_margin_deg"]
+    grid = [a for k in keys for a in ("--grid", f"{k}=" + ",".join(str(v) for v in range(1, 101)))]
+    assert main(["sweep", CONFIG, *grid, "--random", "1", "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--grid" in err and "Traceback" not in err and "internal" not in err
 
 
 def _sweep(tmp_path, name, *extra):
@@ -65,30 +82,6 @@ def _sweep(tmp_path, name, *extra):
     with open(out / "sweep.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
     return out, doc, table
-
-
-def _number(value: object) -> object:
-    try:
-        return float(value)         # a CSV cell or a JSON number
-    except (TypeError, ValueError):
-        return value
-
-
-def _same_rows(a: object, b: object) -> None:
-    """The same table to 1e-12 (the batch engine's lanes kernel rounds exp, tanh, sin, cos unlike
-    libm; stack.batch.lanes): the same keys, texts and flags, numbers within 1e-12."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys()
-        for key in a:
-            _same_rows(a[key], b[key])
-    elif isinstance(a, list):
-        assert isinstance(b, list) and len(a) == len(b)
-        for x, y in zip(a, b):
-            _same_rows(x, y)
-    elif isinstance(_number(a), float) and not isinstance(a, bool):
-        assert _number(a) == pytest.approx(_number(b), rel=1e-12, abs=1e-12), (a, b)
-    else:
-        assert a == b
 
 
 def test_sweep_table_rows_are_single_runs_and_the_same_on_either_engine(tmp_path, capsys):
@@ -106,14 +99,13 @@ def test_sweep_table_rows_are_single_runs_and_the_same_on_either_engine(tmp_path
     runner.run(1)
     runner.io.close()
     last = runner.summary()["trials"][-1]
-    _same_rows(row["rms_position_error_deg"], last["rms_position_error_deg"])
-    _same_rows(float(table[3]["rms_position_error_deg_j2"]), last["rms_position_error_deg"][1])
-    _same_rows(row["pd_rms_position_error_deg"], runner.summary()["trials"][0]["rms_position_error_deg"])
+    assert row["rms_position_error_deg"] == last["rms_position_error_deg"]
+    assert float(table[3]["rms_position_error_deg_j2"]) == last["rms_position_error_deg"][1]
+    assert row["pd_rms_position_error_deg"] == runner.summary()["trials"][0]["rms_position_error_deg"]
     # one process per point (2 workers): the same rows
     _o, doc2, table2 = _sweep(tmp_path, "process", "--engine", "process", "--jobs", "2")
     assert doc2["on_batch_engine"] == 0
-    _same_rows(doc2["rows"], doc["rows"])
-    _same_rows(table2, table)
+    assert doc2["rows"] == doc["rows"] and table2 == table
 
 
 def test_points_the_batch_engine_does_not_cover_run_in_processes_in_the_same_sweep(tmp_path):
@@ -124,3 +116,27 @@ def test_points_the_batch_engine_does_not_cover_run_in_processes_in_the_same_swe
     doc = json.loads((out / "summary.json").read_text())
     assert doc["on_batch_engine"] == 1 and [r["completed"] for r in doc["rows"]] == [True, True]
     assert doc["rows"][0]["rms_position_error_deg"] != doc["rows"][1]["rms_position_error_deg"]
+
+
+def test_each_point_runs_its_own_trial_count_on_the_batch_engine(tmp_path):
+    """``trials.count`` as a grid key: the points of one batch run their own number of trials."""
+    out = tmp_path / "counts"
+    assert main(["sweep", CONFIG, "--grid", "trials.count=1,3", "--out", str(out), "--quiet", *SHORT]) == 0
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["on_batch_engine"] == 2 and [r["trials_run"] for r in doc["rows"]] == [2, 4]
+
+
+def test_a_point_whose_learning_amplifies_rounding_is_still_its_single_run(tmp_path):
+    """A lightly damped point of the 1,000-point sweep (large γ and λ, the longest window): its
+    learning amplifies any difference in the last bit to O(1) within one trial (measured: 0.95018 /
+    2.66722 against 0.95003 / 2.66021 when the lanes had exp, tanh, sin and cos of their own).  With
+    one implementation of them (stack.vecmath) the batch engine's row is the process engine's."""
+    sets = ["--set", "controller.network.gamma=[0.21,0.12]", "--set", "controller.sensitivity.window_s=2.0"]
+    docs = []
+    for engine in ("batch", "process"):
+        out = tmp_path / engine
+        assert main(["sweep", CONFIG, *sets, "--grid", "controller.network.lambda=0.08", "--trials", "1",
+                     "--engine", engine, "--jobs", "1", "--out", str(out), "--quiet"]) == 0
+        docs.append(json.loads((out / "summary.json").read_text())["rows"])
+    assert docs[0][0]["rms_position_error_deg"] == docs[1][0]["rms_position_error_deg"]
+    assert docs[0] == docs[1]

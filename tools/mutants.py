@@ -124,7 +124,7 @@ MUTANTS: tuple[Mutant, ...] = (
            ("tests/test_identify.py", "-k", "six_axis"),
            "the friction fit ignores a command that changes sign within one direction (under gravity)"),
     Mutant("deadzone_hard_switch", "stack/deadzone.py",
-           "        phi = 0.5 * (1.0 + math.tanh(u[j] / delta))",
+           "        phi = 0.5 * (1.0 + vm.tanh(u[j] / delta))",
            "        phi = 1.0 if u[j] > 0.0 else 0.0",
            ("tests/test_deadzone.py",),
            "the dead-zone blend replaced by a hard sign switch"),

@@ -28,6 +28,7 @@ import math
 import numpy as np
 
 from stack.errors import ConfigError
+from stack import vecmath as vm
 from stack.jit import njit
 from stack.robot import RobotModel, robot_model_from_config
 from stack.robot.chain import forward_dynamics as chain_forward_dynamics
@@ -70,8 +71,7 @@ def dead_band(u: float, br: float, bl: float, mr: float, ml: float) -> float:
 @njit
 def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, dx: np.ndarray) -> None:
     # x = [θ1, θ2, θ̇1, θ̇2, τ1, τ2]
-    c2 = math.cos(x[1])
-    s2 = math.sin(x[1])
+    s2, c2 = vm.sincos(x[1])
     a1, a2, a3 = p[P_A1], p[P_A2], p[P_A3]
     m11 = a1 + 2.0 * a3 * c2
     m12 = a2 + a3 * c2
@@ -82,8 +82,8 @@ def _derivatives(p: np.ndarray, v: np.ndarray, x: np.ndarray, rhs: np.ndarray, d
     for j in range(2):
         w = x[2 + j]
         ds = p[P_DS + j]           # no Stribeck term (the default): the same number without the exp
-        fric = (p[P_DC + j] + (ds * math.exp(-(w / p[P_VS + j]) ** 2) if ds != 0.0 else 0.0)) \
-            * math.tanh(w / p[P_EPS + j])
+        fric = (p[P_DC + j] + (ds * vm.exp(-(w / p[P_VS + j]) ** 2) if ds != 0.0 else 0.0)) \
+            * vm.tanh(w / p[P_EPS + j])
         te = p[P_TE + j]
         target = p[P_K + j] * (v[j] - p[P_FV + j] * w)
         # T_e = 0: the electrical equation is algebraic and the torque follows the voltage at once

@@ -13,8 +13,7 @@ segment and all of them run in one call.  Runners whose loop the kernel does not
 segments on the per-call path in the same round, so a batch gives the same results whatever it
 holds.  The robots the lanes kernel covers (``stack.batch.lanes``) run there, robot-inner; the rest
 robot after robot on the single robot's kernel.  Each runner's results are those of a single run with
-its config to 1e-12 (the lanes' exp, tanh, sin and cos are not libm's; tests/test_batch.py,
-tests/test_lanes.py), and the same bits whatever batch it is in.
+its config, bit for bit, whatever batch it is in (tests/test_batch.py, tests/test_lanes.py).
 
 ``wall_s`` of a batched trial is the robot's share of the batch's wall time (the batch's wall time
 × its ticks / all robots' ticks).
@@ -96,9 +95,13 @@ def fused_segment(loop: ControlLoop, pos_d: np.ndarray, vel_d: np.ndarray, vel_c
     return run_segments([loop], [(pos_d, vel_d, vel_cmp, acc_d, nn_output, learning)], batch=False)[0]
 
 
-def run_trials(runners: Sequence, learning_trials: int, *, parallel: bool | None = None) -> None:
-    """Run every runner's trials (``TrialRunner.run``), their segments batched (module docstring)."""
-    steps = [r.steps(learning_trials) for r in runners]
+def run_trials(runners: Sequence, learning_trials: int | Sequence[int], *, parallel: bool | None = None) -> None:
+    """Run every runner's trials (``TrialRunner.run``), their segments batched (module docstring);
+    ``learning_trials``: one count for all, or each runner's own."""
+    counts = [learning_trials] * len(runners) if isinstance(learning_trials, int) else list(learning_trials)
+    if len(counts) != len(runners):
+        raise ValueError(f"{len(counts)} trial counts for {len(runners)} runners")
+    steps = [r.steps(n) for r, n in zip(runners, counts)]
     pending: dict[int, object] = {}
     for i, gen in enumerate(steps):
         try:

@@ -9,12 +9,13 @@ RK4 plant of eqs. 1-3) → record - is one loop over the robots with the robot a
 contiguous (``run`` moves it there and back), so LLVM runs 4 robots per AVX2 instruction.  Loops over joints, hidden
 nodes and inputs sit outside the robot loops; each robot's sums keep the single path's order.
 
-What differs from the single robot's code: the transcendental functions are ``stack.vecmath``'s
-(within 2 ulp of libm's), so a robot's results agree with a single run to rounding (measured
-within 1.3e-14 over a 2,000-tick learning trial; ``tests/test_lanes.py`` and ``tests/test_batch.py``
-ask 1e-12), not to the last bit; the encoder and the D/A quantize, so most numbers are the same bits.  A robot that faults is not finished here: its lane is flagged at the faulting tick
-(``bad``) and ``stack.batch.engine`` runs that robot's segment again from its saved state on the
-single robot's kernel, so a faulted robot's fault, tick and safe state are exactly a single run's.
+The numbers are the single robot's code's, bit for bit: the same operations in the same order
+(each robot's sums keep the single path's order), and exp, tanh, sin and cos from ``stack.vecmath``,
+which the single robot's code calls too (``tests/test_lanes.py``, ``tests/test_batch.py``).  A robot
+that faults is not finished here: its lane is flagged (``bad``) and ``stack.batch.engine`` runs that
+robot's segment again from its saved state on the single robot's kernel, so a faulted robot's
+fault, tick and safe state are exactly a single run's (``run`` works on copies of the state, so the
+saved state is as it was, even for a robot alone in its batch).
 
 Covered (``groups``): the AdeptOne closed-form plant without the Stribeck term, 2 joints, the
 paper's nn controller in every structure, input, activation, sensitivity kind, PID extra, dead
@@ -445,8 +446,10 @@ def groups(args: dict[str, np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
 
 
 def _lanes(a: np.ndarray) -> np.ndarray:
-    """The robot axis (first) moved last, contiguous."""
-    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+    """The robot axis (first) moved last, in a new contiguous array: never a view of ``a`` (for one
+    robot, or an axis of length 1, ``np.ascontiguousarray`` would give one), as the kernel writes it
+    and a robot that faults is run again from ``a`` as it was."""
+    return np.moveaxis(a, 0, -1).copy()
 
 
 def run(args: dict[str, np.ndarray], rows: np.ndarray, threads: int) -> np.ndarray:

@@ -10,11 +10,10 @@ computed exactly as before the model seam existed.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from stack.errors import ConfigError
+from stack import vecmath as vm
 from stack.jit import njit
 from stack.robot.base import Actuators, RobotModel
 
@@ -22,7 +21,7 @@ from stack.robot.base import Actuators, RobotModel
 @njit
 def inertia_matrix(theta2: float, a1: float, a2: float, a3: float) -> tuple[float, float, float]:
     """M11, M12 = M21, M22 of the two-link SCARA inertia matrix M(θ) (eq. 1)."""
-    c2 = math.cos(theta2)
+    c2 = vm.sincos(theta2)[1]
     return a1 + 2.0 * a3 * c2, a2 + a3 * c2, a2
 
 
@@ -71,7 +70,7 @@ class AdeptOneModel(RobotModel):
         out[0, 0], out[0, 1], out[1, 0], out[1, 1] = m11, m12, m12, m22
 
     def _bias(self, q: np.ndarray, qd: np.ndarray, out: np.ndarray) -> None:
-        s2 = math.sin(q[1])
+        s2 = vm.sincos(q[1])[0]
         a3 = self.params[2]
         out[0] = -a3 * s2 * (2.0 * qd[0] * qd[1] + qd[1] * qd[1])
         out[1] = a3 * s2 * qd[0] * qd[0]
