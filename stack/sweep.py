@@ -30,6 +30,7 @@ fault are rows with their fault), 2 on bad input.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
@@ -37,7 +38,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -201,6 +202,15 @@ def _close(runner: Any) -> None:
         runner.io.close()
 
 
+@contextlib.contextmanager
+def _naming_point(number: int, point: list[str]) -> Iterator[None]:
+    """A ConfigError raised while a point is built or run names the point (its number, overrides)."""
+    try:
+        yield
+    except ConfigError as exc:
+        raise ConfigError(str(exc), f"point {number} ({' '.join(point)})") from None
+
+
 def run_point(job: tuple[dict, int | None]) -> dict:
     """One point's resolved config run in this process, the ordinary way (the process fallback's
     worker); returns its summary."""
@@ -234,7 +244,8 @@ def run_sweep(points: list[list[str]], cfgs: list[dict], trials: int | None, *,
         runners = []
         try:
             for i in chunk:
-                r = build_runner(cfgs[i])
+                with _naming_point(numbers[i], points[i]):
+                    r = build_runner(cfgs[i])
                 r.sink = _drop_record
                 runners.append(r)
             run_trials(runners, [cfgs[i]["trials"]["count"] if trials is None else trials for i in chunk])
@@ -251,14 +262,19 @@ def run_sweep(points: list[list[str]], cfgs: list[dict], trials: int | None, *,
         if jobs > 1 and len(elsewhere) > 1:
             import multiprocessing as mp
             with mp.get_context("spawn").Pool(min(jobs, len(elsewhere))) as pool:
-                for i, summary in zip(elsewhere, pool.imap(run_point, jobs_list)):
+                results = pool.imap(run_point, jobs_list)
+                for i in elsewhere:
+                    with _naming_point(numbers[i], points[i]):
+                        summary = next(results)
                     rows[i] = row(numbers[i], points[i], summary)
                     done += 1
                     if progress:
                         progress(done, len(points))
         else:
             for i, job in zip(elsewhere, jobs_list):
-                rows[i] = row(numbers[i], points[i], run_point(job))
+                with _naming_point(numbers[i], points[i]):
+                    summary = run_point(job)
+                rows[i] = row(numbers[i], points[i], summary)
                 done += 1
                 if progress:
                     progress(done, len(points))

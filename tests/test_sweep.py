@@ -140,3 +140,13 @@ def test_a_point_whose_learning_amplifies_rounding_is_still_its_single_run(tmp_p
         docs.append(json.loads((out / "summary.json").read_text())["rows"])
     assert docs[0][0]["rms_position_error_deg"] == docs[1][0]["rms_position_error_deg"]
     assert docs[0] == docs[1]
+
+
+@pytest.mark.parametrize("engine", ["batch", "process"])
+def test_an_infeasible_point_is_named_with_exit_2(engine, capsys, tmp_path):
+    args = ["sweep", CONFIG, "--grid", "trajectory.amplitude_deg=[10,8],[80,60]", "--trials", "1", "--engine", engine,
+            "--jobs", "1", "--out", str(tmp_path / "s"), "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "point 1 (trajectory.amplitude_deg=[80,60])" in err and "infeasible" in err
+    assert not (tmp_path / "s").exists()
