@@ -18,7 +18,7 @@ import math
 import os
 from typing import Any, Callable, Iterator
 
-from stack.errors import ConfigError
+from stack.errors import ConfigError, ServostackError
 
 
 def _chunk(points: list[list[str]], cfgs: list[dict], numbers: list[int], trials: int | None, engine: str,
@@ -52,11 +52,23 @@ def run_ray(points: list[list[str]], cfgs: list[dict], trials: int | None, *, en
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
-                rows.extend(ray.get(ref))
+                rows.extend(_result(ray, ref))
                 done += pending.pop(ref)
                 if progress:
                     progress(done, n)
         return sorted(rows, key=lambda r: r["point"])
+
+
+def _result(ray: Any, ref: Any) -> list[dict]:
+    """A task's rows; servostack's own error in a task (a point's bad config: exit 2) is raised
+    here as itself, its message without the worker's traceback."""
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayTaskError as exc:
+        cause = getattr(exc, "cause", None)
+        if isinstance(cause, ServostackError):
+            raise cause from None
+        raise
 
 
 def import_ray(module: str = "ray", extra: str = "ray") -> Any:

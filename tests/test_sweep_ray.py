@@ -31,3 +31,18 @@ def test_ray_sweep_with_2_workers_equals_the_local_sweep(tmp_path):
 def test_address_without_ray_backend_is_refused(tmp_path, capsys):
     assert main(["sweep", CONFIG, *ARGS, "--address", "auto", "--out", str(tmp_path / "s")]) == 2
     assert "--address: only with --backend ray" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_bad_point_in_a_ray_task_is_one_line_exit_2(tmp_path, capsys):
+    """A ConfigError raised inside a Ray task (an infeasible point) reaches the user as itself:
+    one line naming the point, exit 2, not the worker's traceback."""
+    pytest.importorskip("ray")
+    args = ["sweep", CONFIG, "--grid", "trajectory.amplitude_deg=[10,8],[80,60]", "--trials", "1", "--quiet",
+            "--backend", "ray", "--jobs", "1", "--out", str(tmp_path / "s")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    ours = [e for e in err.splitlines() if e.startswith("servostack")]
+    assert len(ours) == 1 and ours[0].startswith("servostack: error: point 1 (trajectory.amplitude_deg=[80,60])")
+    assert "Traceback" not in err and "ray::" not in err
+    assert not (tmp_path / "s").exists()
