@@ -25,12 +25,6 @@ from stack.jit import njit
 
 
 @njit
-def sigmoid(z: float) -> float:
-    """The logistic function (``stack.vecmath.sigmoid``: servostack's exp, as the batch's lanes)."""
-    return vm.sigmoid(z)
-
-
-@njit
 def forward(x: np.ndarray, W: np.ndarray, V: np.ndarray, bipolar: bool, f: np.ndarray,
             out: np.ndarray) -> None:
     """u_n = V f(W x), eq. (10).  ``x`` includes the bias input if W has one more row; so does ``f``."""

@@ -24,7 +24,7 @@ the URDF chain keep libm.  Their last digits are not libm's:
   polynomials to r^19 (sin) and r^18 (cos, with fdlibm's 1 − z/2 correction) on |r| <= π/4, the
   quadrant by selects; within 2 ulp of libm for |x| up to 10⁵ (for larger |x| the error grows
   like |x|·2⁻⁵², below the angle's own rounding);
-* ``sigmoid``: 1/(1 + e^{−z}) as ``stack.network.sigmoid`` computes it, with one ``exp``.
+* ``sigmoid``: 1/(1 + e^{−z}) (e^z/(1 + e^z) for z < 0, which cannot overflow), with one ``exp``.
 
 NaN in gives NaN out.  With ``SERVOSTACK_NO_JIT=1`` the fused multiply-add is a plain a·b + c
 (Python 3.11 has no math.fma), so the last digits differ from the compiled ones.
@@ -160,6 +160,6 @@ def sincos(x: float) -> tuple[float, float]:
 
 @njit(**_INLINE)
 def sigmoid(z: float) -> float:
-    """The logistic 1/(1 + e^−z), as ``stack.network.sigmoid`` (e^z/(1 + e^z) for z < 0)."""
+    """The logistic 1/(1 + e^−z) (e^z/(1 + e^z) for z < 0): the network's hidden layer, eq. (10)."""
     ez = exp(-abs(z))
     return 1.0 / (1.0 + ez) if z >= 0.0 else ez / (1.0 + ez)

@@ -51,6 +51,21 @@ def _runners(sets: list[str], robots: int, raw: dict) -> list:
     return out
 
 
+def _watch_lanes(monkeypatch) -> tuple[list[int], list[int]]:
+    """Every ``lanes.run`` call from now on: how many robots it got, and the rows it gave back
+    to be replayed on the single robot's kernel."""
+    calls, replayed = [], []
+    real = lanes.run
+
+    def counted(*a, **k):
+        calls.append(len(a[1]))
+        again = real(*a, **k)
+        replayed.extend(int(r) for r in again)
+        return again
+    monkeypatch.setattr(lanes, "run", counted)
+    return calls, replayed
+
+
 def _close(a, b, tol: float) -> None:
     assert len(a.trials) == len(b.trials)
     for x, y in zip(a.trials, b.trials):
@@ -67,15 +82,7 @@ def _close(a, b, tol: float) -> None:
 @pytest.mark.parametrize("sets", VARIANTS)
 def test_lanes_batch_equals_the_robot_after_robot_batch(sets, monkeypatch):
     raw = load_raw(CONFIG)
-    calls, replayed = [], []
-    real = lanes.run
-
-    def counted(*a, **k):
-        calls.append(len(a[1]))
-        again = real(*a, **k)
-        replayed.extend(again)
-        return again
-    monkeypatch.setattr(lanes, "run", counted)
+    calls, replayed = _watch_lanes(monkeypatch)
     on_lanes = _runners(sets, 3, raw)
     run_trials(on_lanes, 1)
     assert calls and all(c == 3 for c in calls)      # every segment: all three robots in the lanes
@@ -128,14 +135,7 @@ def test_a_fault_the_lanes_see_is_the_single_kernels_fault(trip, code, alone, mo
         out[1] = build_runner(cfg)           # robot 1 as _runners makes it, but for the tight limit
         out[1].keep_records = True
         return out[1:2] if alone else out
-    replayed = []
-    real = lanes.run
-
-    def counted(*a, **k):
-        again = real(*a, **k)
-        replayed.extend(int(r) for r in again)
-        return again
-    monkeypatch.setattr(lanes, "run", counted)
+    _calls, replayed = _watch_lanes(monkeypatch)
     on_lanes = runners()
     run_trials(on_lanes, 1)
     assert replayed == [0 if alone else 1]          # the lanes flagged robot 1, and only it
